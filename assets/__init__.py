@@ -1,0 +1,1 @@
+"""MJCF assets (runway.xml, techpod.xml, runway.png), shipped as package data."""

@@ -1,0 +1,30 @@
+"""mjland: image-based fixed-wing UAV landing in MuJoCo and dm_control.
+
+    env = mjland.load("land_case1")          # dm_control environment
+    policy = mjland.load_policy("autopilot", env)
+"""
+
+import os
+
+# Headless by default: MuJoCo and dm_control pick the GL backend at import.
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
+if os.environ.get("MUJOCO_GL") in ("egl", "osmesa"):
+    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+from mjland.tasks import SUITE  # noqa: E402
+
+TASKS = tuple(SUITE.keys())
+
+
+def load(name: str, **options):
+    """Returns the dm_control environment of task `name` (one of TASKS).
+
+    Args:
+      name: land_case1, land_case2, land_case3 or land_random.
+      **options: control_timestep, time_limit, wind, turbulence, state,
+        image_pipeline, seed (see `mjland.tasks.Landing`).
+    """
+    if name not in SUITE:
+        raise ValueError(f"Unknown task {name!r}; valid tasks: {', '.join(TASKS)}")
+    return SUITE[name](**options)

@@ -1,0 +1,1 @@
+"""The simulator: airframe aerodynamics, turbulence, MuJoCo glue, scene and rendering."""
