@@ -134,7 +134,7 @@ class Landing(base.Task):
             raise ValueError(f"Unknown turbulence level {turbulence_level!r}; valid: "
                              f"{sorted(turbulence.LEVELS)} or None")
         self._start = start
-        self._borders = borders
+        self.borders = borders
         self._wind = wind
         self._state = state
         if image_pipeline not in PIPELINES:
@@ -170,7 +170,7 @@ class Landing(base.Task):
         if self._turbulence:
             self._turbulence.reset()
         lo, hi = sorted((start.heading, 0.0))
-        self._yaw_range = (lo - self._borders.yaw_margin, hi + self._borders.yaw_margin)
+        self._yaw_range = (lo - self.borders.yaw_margin, hi + self.borders.yaw_margin)
         self._ended_by = None
         self.outcome = None
         super().initialize_episode(physics)
@@ -200,7 +200,7 @@ class Landing(base.Task):
 
     def _end_condition(self, physics):
         x, y, z = physics.position()
-        b = self._borders
+        b = self.borders
         if physics.touchdown is not None:
             return "touchdown"
         if not (b.x[0] <= x <= b.x[1] and b.y[0] <= y <= b.y[1] and b.z[0] <= z <= b.z[1]):

@@ -54,6 +54,7 @@ CL_STALL0, CL_STALL_A = 1.248, -1.257   # post-stall line of Stastny's blend
 ALPHA_STALL, STALL_SHARPNESS = 0.257, 100.0
 CD0, CD_A, CD_A2 = 0.1360222353752839, -0.6737027865815288, 5.454565897195101
 CD_ALPHA_LIMIT = 0.27            # CD polynomial evaluated on alpha clipped to +-0.27 (RotorS)
+CD_POST_STALL = CD0 + CD_A * CD_ALPHA_LIMIT + CD_A2 * CD_ALPHA_LIMIT ** 2   # flat plate: CD(0.27) + 2 sin^2(alpha)
 CM0, CM_A, CM_Q, CM_DE = 0.04350075283609007, -2.969031433251224, -106.1541153861787, -6.130782578239408
 CM_ALPHA_LIMIT = 0.5             # Cm_alpha acts on alpha clipped to +-0.5 rad (bounded post-stall)
 # Flat-plate blend outside the attached-flow range [assessment].
@@ -109,7 +110,8 @@ def drag_coefficient(alpha: float, beta: float = 0.0, flaps: float = 0.0, ailero
     cd += CD_DF * flaps + CD_DF2 * flaps * flaps
     cd += CD_DA_SUM * aileron_sum + CD_DA_SUM2 * aileron_sum * aileron_sum
     s = math.sin(alpha)
-    return cd + flat_plate_weight(alpha) * 2.0 * s * s
+    plate = flat_plate_weight(alpha)
+    return (1.0 - plate) * cd + plate * (CD_POST_STALL + 2.0 * s * s)
 
 
 def speed_fade(airspeed: float) -> float:

@@ -1,0 +1,171 @@
+"""A scripted landing autopilot: the classical baseline flying the same six commands.
+
+State feedback on the privileged flight state (mjland.tasks.STATE_LAYOUT):
+
+* lateral: L1 guidance onto the runway centreline (Park, Deyst and How, 2004):
+  a lateral acceleration 2 V^2 / L1 sin(eta) towards a point L1 ahead on the
+  centreline, turned into a bank command (limited below the task's roll border),
+  tracked by the ailerons; the rudder cancels sideslip.
+* longitudinal: full flaps, a glide towards an aim point on the runway (the
+  flight-path angle that reaches it from here, along the expected path), then an
+  exponential flare that asymptotes to a small sink rate; pitch tracks the
+  flight-path command with the elevator, the throttle holds the approach speed
+  on the glide and idles in the flare.
+
+    python -m mjland.autopilot --task land_case1      # one episode, prints the outcome as JSON
+"""
+
+import json
+import math
+
+import numpy as np
+from absl import app, flags
+
+from mjland.sim import aero
+from mjland.tasks import flight_state_vector
+
+GRAVITY = 9.81
+
+
+def _clip(x, lo, hi):
+    return lo if x < lo else hi if x > hi else x
+
+
+class Autopilot:
+    """policy(timestep) -> action for a landing environment (uses privileged state)."""
+
+    APPROACH_SPEED = 10.0        # m/s, with full flaps (stall ~8.3 m/s)
+    FLAPS = 0.35                 # rad, landing flaps
+    AIM_X = 18.0                 # m, where the glide path meets the ground
+    GLIDE_LIMITS_DEG = (-14.0, -2.0)
+    FLARE_TAU = 0.8              # s, time constant of the exponential flare
+    FLARE_FINAL_SINK = 0.35      # m/s, sink rate the flare asymptotes to
+    FLARE_IDLE_HEIGHT = 1.0      # m, throttle stays idle below this height
+    BELLY_HEIGHT = 0.115         # m, centre-of-mass height when resting on the belly
+    L1 = 16.0                    # m, L1 guidance distance near the centreline
+    ARC_MIN_HEADING = math.radians(12)   # converging faster than this: fly a tangent arc
+    ROLL_IN_TIME = 0.7           # s, lateral distance allowed for rolling into the arc
+    BANK_LIMIT = math.radians(28)
+    BANK_MARGIN = math.radians(2)   # below the task's roll border
+    K_ROLL, K_ROLL_RATE = 3.0, 0.08
+    K_GAMMA, K_PITCH, K_PITCH_RATE, K_PITCH_INTEGRAL = 0.5, 1.4, 0.12, 0.6
+    K_SPEED = 0.12
+    K_SIDESLIP = 1.0
+
+    def __init__(self, env):
+        self._env = env
+        borders = getattr(env.task, "borders", None)
+        self._bank_limit = min(self.BANK_LIMIT, borders.roll - self.BANK_MARGIN) if borders else self.BANK_LIMIT
+        self._trim = aero.level_trim(self.APPROACH_SPEED, flaps=self.FLAPS)
+        self._dt = env.control_timestep()
+        self.reset()
+
+    def reset(self):
+        self._pitch_integral = 0.0
+
+    def __call__(self, timestep):
+        if timestep.first():
+            self.reset()
+        state = timestep.observation.get("state") if hasattr(timestep.observation, "get") else None
+        if state is None:
+            state = flight_state_vector(self._env.physics)
+        return self.act(np.asarray(state, dtype=float))
+
+    # -- the control law -----------------------------------------------------------
+    def act(self, state):
+        x, y, z, vx, vy, vz, roll, pitch, yaw, wx, wy, wz = state[:12]
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        ground_speed = max(math.hypot(vx, vy), 1.0)
+        track = math.atan2(vy, vx)
+
+        # Lateral: an arc tangent to the centreline while converging at a large angle, else L1.
+        heading_error = math.atan2(math.sin(track), math.cos(track))   # track relative to +x
+        converging = y * math.sin(track) < 0.0
+        if converging and abs(heading_error) > self.ARC_MIN_HEADING:
+            # Lateral room left once the bank is established (rolling in takes time).
+            banked = _clip(roll * math.copysign(1.0, heading_error) / self._bank_limit, 0.0, 1.0)
+            room = abs(y) - ground_speed * self.ROLL_IN_TIME * (1.0 - banked) * abs(math.sin(heading_error))
+            radius = max(room / (1.0 - math.cos(heading_error)), 1.0)
+            accel_left = math.copysign(ground_speed * ground_speed / radius, -heading_error)
+        else:
+            accel_left = self._l1_acceleration(y, track, ground_speed)
+        bank_cmd = _clip(-math.atan(accel_left / GRAVITY), -self._bank_limit, self._bank_limit)
+        roll_rate = wx
+        aileron = _clip(self.K_ROLL * (bank_cmd - roll) - self.K_ROLL_RATE * roll_rate, -0.35, 0.35)
+        # Sideslip from the body-frame velocity (y left): beta > 0 is air from the right.
+        body_vy = self._body_lateral_velocity(state)
+        beta = math.asin(_clip(-body_vy / max(speed, 1.0), -1.0, 1.0))
+        rudder = _clip(self.K_SIDESLIP * beta, -0.35, 0.35)
+
+        # Longitudinal: glide to the aim point along the expected path, then flare.
+        height = z - self.BELLY_HEIGHT
+        heading_change = abs(math.atan2(math.sin(track), math.cos(track)))
+        turn_radius = ground_speed * ground_speed / (GRAVITY * math.tan(self._bank_limit))
+        path_to_go = (turn_radius * heading_change
+                      + max(self.AIM_X - (x + turn_radius * math.sin(heading_change)), 5.0))
+        glide = _clip(-math.atan2(height, path_to_go), *map(math.radians, self.GLIDE_LIMITS_DEG))
+        sink_glide = speed * math.sin(glide)
+        sink_flare = -(height / self.FLARE_TAU + self.FLARE_FINAL_SINK)
+        flaring = sink_flare > sink_glide or height < self.FLARE_IDLE_HEIGHT
+        climb_cmd = max(sink_glide, sink_flare)
+        gamma_cmd = math.asin(_clip(climb_cmd / max(speed, 1.0), -0.9, 0.9))
+        gamma = math.asin(_clip(vz / max(speed, 1.0), -1.0, 1.0))
+        pitch_cmd = gamma_cmd + self._trim["alpha"] + self.K_GAMMA * (gamma_cmd - gamma)
+        pitch_error = pitch_cmd - pitch
+        self._pitch_integral = _clip(self._pitch_integral + pitch_error * self._dt, -0.3, 0.3)
+        pitch_rate_up = -wy
+        elevator = _clip(self._trim["elevator"] - self.K_PITCH * pitch_error
+                         - self.K_PITCH_INTEGRAL * self._pitch_integral + self.K_PITCH_RATE * pitch_rate_up,
+                         -0.35, 0.35)
+        if flaring:
+            throttle = 0.0
+        else:
+            weight = 2.65 * GRAVITY
+            thrust = self._trim["throttle"] * aero.MAX_THRUST + weight * math.sin(gamma_cmd)
+            throttle = _clip(thrust / aero.MAX_THRUST + self.K_SPEED * (self.APPROACH_SPEED - speed), 0.0, 1.0)
+        return np.array([aileron, -aileron, elevator, rudder, self.FLAPS, throttle])
+
+    def _l1_acceleration(self, y, track, ground_speed):
+        """Leftward acceleration (m/s^2) towards a point L1 ahead on the centreline."""
+        ahead = math.sqrt(self.L1 * self.L1 - y * y) if abs(y) < self.L1 else 0.0
+        eta = math.atan2(-y, ahead) - track
+        eta = _clip(math.atan2(math.sin(eta), math.cos(eta)), -math.pi / 2, math.pi / 2)
+        return 2.0 * ground_speed * ground_speed / self.L1 * math.sin(eta)
+
+    @staticmethod
+    def _body_lateral_velocity(state):
+        """Body-FLU y component of the ground velocity (no wind knowledge), m/s."""
+        vx, vy, vz, roll, pitch, yaw = state[3], state[4], state[5], state[6], state[7], state[8]
+        cr, sr = math.cos(roll), math.sin(roll)
+        cp, sp = math.cos(-pitch), math.sin(-pitch)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        # Second column of R = Rz(yaw) Ry(-pitch) Rx(roll): the body y axis in world.
+        y_axis = (cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr)
+        return vx * y_axis[0] + vy * y_axis[1] + vz * y_axis[2]
+
+
+def fly(env, policy):
+    """Flies one episode; returns (outcome dict, episode return)."""
+    timestep = env.reset()
+    total = 0.0
+    while not timestep.last():
+        timestep = env.step(policy(timestep))
+        total += timestep.reward
+    return env.task.outcome, total
+
+
+_TASK = flags.DEFINE_string("task", "land_case1", "Task name.")
+_SEED = flags.DEFINE_integer("seed", 0, "Seed of the start draws and turbulence.")
+_TURBULENCE = flags.DEFINE_string("turbulence", None, "light, moderate or severe.")
+
+
+def main(argv):
+    del argv
+    import mjland
+    env = mjland.load(_TASK.value, seed=_SEED.value, turbulence=_TURBULENCE.value)
+    outcome, _ = fly(env, Autopilot(env))
+    print(json.dumps(outcome))
+
+
+if __name__ == "__main__":
+    app.run(main)
