@@ -37,6 +37,8 @@ class Autopilot:
     APPROACH_SPEED = 10.0        # m/s, with full flaps (stall ~8.3 m/s)
     FLAPS = 0.35                 # rad, landing flaps
     AIM_X = 18.0                 # m, where the glide path meets the ground
+    FINAL_LENGTH = 60.0          # m of straight final planned after a 90 deg turn
+    AIM_BORDER_MARGIN = 15.0     # m, the aim point stays this far before the far x border
     GLIDE_LIMITS_DEG = (-14.0, -2.0)
     FLARE_TAU = 0.8              # s, time constant of the exponential flare
     FLARE_FINAL_SINK = 0.35      # m/s, sink rate the flare asymptotes to
@@ -44,10 +46,11 @@ class Autopilot:
     BELLY_HEIGHT = 0.115         # m, centre-of-mass height when resting on the belly
     L1 = 16.0                    # m, L1 guidance distance near the centreline
     ARC_MIN_HEADING = math.radians(12)   # converging faster than this: fly a tangent arc
-    ROLL_IN_TIME = 0.7           # s, lateral distance allowed for rolling into the arc
-    BANK_LIMIT = math.radians(28)
-    BANK_MARGIN = math.radians(2)   # below the task's roll border
-    K_ROLL, K_ROLL_RATE = 3.0, 0.08
+    ROLL_IN_TIME = 1.2           # s, lateral distance allowed for rolling into the arc
+    BANK_LIMIT = math.radians(30)
+    BANK_MARGIN = math.radians(3)   # below the task's roll border
+    GROUND_BANK_LIMIT, BANK_PER_METRE = math.radians(4), math.radians(8)   # near the ground
+    K_BANK, ROLL_RATE_LIMIT, K_ROLL_RATE = 2.5, 0.8, 0.3
     K_GAMMA, K_PITCH, K_PITCH_RATE, K_PITCH_INTEGRAL = 0.5, 1.4, 0.12, 0.6
     K_SPEED = 0.12
     K_SIDESLIP = 1.0
@@ -56,6 +59,8 @@ class Autopilot:
         self._env = env
         borders = getattr(env.task, "borders", None)
         self._bank_limit = min(self.BANK_LIMIT, borders.roll - self.BANK_MARGIN) if borders else self.BANK_LIMIT
+        # Touch down well before the far x border (the flare floats ~10 m past the aim point).
+        self._aim_x_limit = borders.x[1] - self.AIM_BORDER_MARGIN if borders else math.inf
         self._trim = aero.level_trim(self.APPROACH_SPEED, flaps=self.FLAPS)
         self._dt = env.control_timestep()
         self.reset()
@@ -89,9 +94,13 @@ class Autopilot:
             accel_left = math.copysign(ground_speed * ground_speed / radius, -heading_error)
         else:
             accel_left = self._l1_acceleration(y, track, ground_speed)
-        bank_cmd = _clip(-math.atan(accel_left / GRAVITY), -self._bank_limit, self._bank_limit)
-        roll_rate = wx
-        aileron = _clip(self.K_ROLL * (bank_cmd - roll) - self.K_ROLL_RATE * roll_rate, -0.35, 0.35)
+        # Wings come level near the ground (no wingtip strike, roll within the landing limit).
+        bank_limit = min(self._bank_limit, self.GROUND_BANK_LIMIT + self.BANK_PER_METRE * max(z - self.BELLY_HEIGHT, 0.0))
+        bank_cmd = _clip(-math.atan(accel_left / GRAVITY), -bank_limit, bank_limit)
+        # Bank through a limited roll-rate command; steady roll rate is ~0.267 V delta_a (Clda / Clp).
+        roll_rate_cmd = _clip(self.K_BANK * (bank_cmd - roll), -self.ROLL_RATE_LIMIT, self.ROLL_RATE_LIMIT)
+        aileron = _clip(roll_rate_cmd / (0.267 * max(speed, 5.0)) + self.K_ROLL_RATE * (roll_rate_cmd - wx),
+                        -0.35, 0.35)
         # Sideslip from the body-frame velocity (y left): beta > 0 is air from the right.
         body_vy = self._body_lateral_velocity(state)
         beta = math.asin(_clip(-body_vy / max(speed, 1.0), -1.0, 1.0))
@@ -101,8 +110,11 @@ class Autopilot:
         height = z - self.BELLY_HEIGHT
         heading_change = abs(math.atan2(math.sin(track), math.cos(track)))
         turn_radius = ground_speed * ground_speed / (GRAVITY * math.tan(self._bank_limit))
-        path_to_go = (turn_radius * heading_change
-                      + max(self.AIM_X - (x + turn_radius * math.sin(heading_change)), 5.0))
+        # Past the turn, keep a straight final whose length grows with the turn still to fly.
+        rollout_x = x + turn_radius * math.sin(min(heading_change, math.pi / 2))
+        aim_x = max(self.AIM_X, min(rollout_x + self.FINAL_LENGTH * min(heading_change / (math.pi / 2), 1.0),
+                                    self._aim_x_limit))
+        path_to_go = turn_radius * heading_change + max(aim_x - rollout_x, 5.0)
         glide = _clip(-math.atan2(height, path_to_go), *map(math.radians, self.GLIDE_LIMITS_DEG))
         sink_glide = speed * math.sin(glide)
         sink_flare = -(height / self.FLARE_TAU + self.FLARE_FINAL_SINK)

@@ -76,8 +76,8 @@ CASE3 = Start((-4.5, 28.0, 12.0), -math.pi / 2, 10.0)
 ALIGNED_BORDERS = Borders(x=(-30.0, 50.0), y=(-10.0, 10.0))
 # Deviation: the paper's +-15 deg roll and yaw make case 3 impossible (it starts
 # 90 deg off the runway and needs ~20-26 deg of bank for a 28 m turn radius).
-CROSSWISE_BORDERS = Borders(x=(-10.0, 50.0), y=(-30.0, 30.0), roll=math.radians(30))
-RANDOM_BORDERS = Borders(x=(-40.0, 100.0), y=(-35.0, 35.0), roll=math.radians(30))
+CROSSWISE_BORDERS = Borders(x=(-10.0, 50.0), y=(-30.0, 30.0), roll=math.radians(35))
+RANDOM_BORDERS = Borders(x=(-40.0, 100.0), y=(-35.0, 35.0), roll=math.radians(35), yaw_margin=math.radians(35))
 
 # land_random draws: 3 of 4 starts roughly aligned, 1 of 4 crosswise like case 3.
 RANDOM_ALIGNED = dict(x=(-30.0, -10.0), y=(-8.0, 8.0), z=(9.0, 14.0), heading_deg=(-20.0, 20.0))

@@ -1,0 +1,37 @@
+"""Headless GL for the tests: EGL first, OSMesa as fallback, chosen before mujoco is imported."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+_PROBE = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"1\"/>"
+          "</worldbody></mujoco>'); r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); r.render()")
+
+
+def _pick_backend():
+    if os.environ.get("MUJOCO_GL"):
+        return os.environ["MUJOCO_GL"]
+    for backend in ("egl", "osmesa"):
+        env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+        if subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, timeout=120).returncode == 0:
+            return backend
+    return "egl"   # rendering tests then fail with mjland's message naming the packages to install
+
+
+GL_BACKEND = _pick_backend()
+os.environ["MUJOCO_GL"] = GL_BACKEND
+os.environ.setdefault("PYOPENGL_PLATFORM", GL_BACKEND)
+os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
+
+
+def pytest_report_header(config):
+    return f"MUJOCO_GL={GL_BACKEND}"
+
+
+@pytest.fixture(scope="session")
+def case1_env():
+    """One shared land_case1 environment with the privileged state (a GL context costs ~0.25 s)."""
+    import mjland
+    return mjland.load("land_case1", state=True, seed=0)

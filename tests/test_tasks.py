@@ -1,0 +1,235 @@
+"""Task behaviour: borders, equation (1), outcome, determinism and bad input."""
+
+import math
+
+import numpy as np
+import pytest
+
+import mjland
+from mjland.sim.physics import euler_to_quat
+from mjland.tasks import STATE_SIZE
+
+NEUTRAL = np.array([0.0, 0.0, -0.05, 0.0, 0.0, 0.25])
+
+
+def _place(env, position=None, rpy=None, velocity=None):
+    """Overwrites the aircraft state after a reset (no new episode)."""
+    physics = env.physics
+    if position is not None:
+        physics.data.qpos[0:3] = position
+    if rpy is not None:
+        physics.data.qpos[3:7] = euler_to_quat(*rpy)
+    if velocity is not None:
+        physics.data.qvel[0:3] = velocity
+    physics.forward()
+
+
+def test_specs_and_first_observation():
+    env = mjland.load("land_case1", state=True)
+    spec = env.action_spec()
+    assert spec.shape == (6,)
+    np.testing.assert_allclose(spec.minimum, [-0.35] * 5 + [0.0])
+    np.testing.assert_allclose(spec.maximum, [0.35] * 5 + [1.0])
+    obs_spec = env.observation_spec()
+    assert list(obs_spec) == ["image", "state"]
+    assert obs_spec["image"].shape == (128, 128, 1) and obs_spec["image"].dtype == np.uint8
+    timestep = env.reset()
+    assert timestep.observation["image"].shape == (128, 128, 1)
+    state = timestep.observation["state"]
+    assert state.shape == (STATE_SIZE,) == (18,)
+    np.testing.assert_allclose(state[0:3], [-25, 0, 12])          # position
+    np.testing.assert_allclose(state[3:6], [10, 0, 0])             # velocity along +x
+    assert state[6] == pytest.approx(0) and state[8] == pytest.approx(0)
+    assert state[7] == pytest.approx(math.radians(6.47), abs=2e-3)  # level trim pitch at 10 m/s
+    np.testing.assert_allclose(state[12:17], [-0.35, -0.35, -0.35, 0.0, -0.35])   # paper's initial deflections
+    image_only = mjland.load("land_case1")
+    assert list(image_only.observation_spec()) == ["image"]
+
+
+@pytest.mark.parametrize("name, position, velocity", [
+    ("land_case3", (-4.5, 28.0, 12.0), (0.0, -10.0, 0.0)),
+    ("land_case2", (-25.0, -2.0, 12.0), (10.0, 0.0, 0.0)),
+])
+def test_paper_starts(name, position, velocity):
+    state = mjland.load(name, state=True).reset().observation["state"]
+    np.testing.assert_allclose(state[0:3], position)
+    np.testing.assert_allclose(state[3:6], velocity, atol=1e-9)
+
+
+@pytest.mark.parametrize("position, expected", [
+    ((50.5, 0.0, 5.0), "position_border"),
+    ((0.0, -10.5, 5.0), "position_border"),
+    ((-30.5, 0.0, 5.0), "position_border"),
+    ((0.0, 0.0, 15.2), "position_border"),
+])
+def test_position_borders(position, expected):
+    env = mjland.load("land_case1")
+    env.reset()
+    _place(env, position=position, rpy=(0, 0.1, 0), velocity=(10, 0, 0.5))
+    timestep = env.step(NEUTRAL)
+    assert timestep.last() and timestep.discount == 0.0
+    assert timestep.reward == -env.task.M
+    assert env.task.outcome["terminated_by"] == expected
+    assert env.task.outcome["landed"] is False and env.task.outcome["touchdown_x"] is None
+
+
+@pytest.mark.parametrize("rpy", [(math.radians(20), 0.1, 0.0), (0.0, math.radians(65), 0.0),
+                                 (0.0, 0.1, math.radians(20)), (0.0, 0.1, math.radians(-20))])
+def test_attitude_borders(rpy):
+    env = mjland.load("land_case1")
+    env.reset()
+    _place(env, rpy=rpy)
+    timestep = env.step(NEUTRAL)
+    assert timestep.last() and timestep.discount == 0.0
+    assert timestep.reward == -env.task.N
+    assert env.task.outcome["terminated_by"] == "attitude_border"
+
+
+def test_case3_yaw_border_spans_the_turn():
+    """Case 3 starts at yaw -90 deg: not a border crossing; -110 deg (turning away) is."""
+    env = mjland.load("land_case3")
+    env.reset()
+    assert env.step(NEUTRAL).mid()
+    _place(env, rpy=(0.0, 0.1, math.radians(-110)))
+    assert env.step(NEUTRAL).last()
+    assert env.task.outcome["terminated_by"] == "attitude_border"
+
+
+def test_touchdown_ends_the_episode_with_touchdown_values():
+    env = mjland.load("land_case1")
+    env.reset()
+    _place(env, position=(10.0, 0.3, 0.13), rpy=(0.0, 0.05, math.radians(4)), velocity=(9.0, 0.0, -0.8))
+    timestep = env.step(NEUTRAL)
+    outcome = env.task.outcome
+    assert timestep.last() and timestep.discount == 0.0
+    assert outcome["terminated_by"] == "touchdown"
+    assert 10.0 < outcome["touchdown_x"] < 10.4
+    assert outcome["lateral_error"] == pytest.approx(0.3, abs=0.02)
+    assert outcome["heading_error_deg"] == pytest.approx(4, abs=0.5)
+    assert outcome["sink_rate"] > 0.5
+    assert outcome["final_height"] < 0.2
+    assert outcome["landed"] is True     # on the runway, 0.3 m off, 4 deg, sink < 1.5 m/s
+    assert set(outcome) == {"landed", "terminated_by", "touchdown_x", "final_height", "lateral_error",
+                            "heading_error_deg", "sink_rate", "airspeed", "roll_deg", "pitch_deg",
+                            "steps", "duration_s"}
+
+
+def test_touchdown_off_the_runway_is_not_a_landing():
+    env = mjland.load("land_case1")
+    env.reset()
+    _place(env, position=(-5.0, 0.0, 0.13), velocity=(9.0, 0.0, -0.8))   # short of the threshold
+    env.step(NEUTRAL)
+    assert env.task.outcome["terminated_by"] == "touchdown"
+    assert env.task.outcome["landed"] is False
+
+
+def test_time_limit_is_a_truncation():
+    env = mjland.load("land_case1", time_limit=0.4)
+    env.reset()
+    steps = [env.step(NEUTRAL) for _ in range(10)]
+    assert all(t.mid() for t in steps[:-1])
+    assert steps[-1].last() and steps[-1].discount == 1.0
+    assert env.task.outcome["terminated_by"] == "time_limit"
+    assert env.task.outcome["steps"] == 10 and env.task.outcome["duration_s"] == pytest.approx(0.4)
+
+
+def test_reward_is_equation_1():
+    """r = -w1 dx^2 - w2 |y| - w3 |z| - w4 |yaw| + b, dx = x - (20 - z / tan 15 deg)."""
+    env = mjland.load("land_case2", state=True)
+    env.reset()
+    _place(env, position=(-12.0, 3.0, 8.0), rpy=(0.0, 0.05, math.radians(-8)))
+    timestep = env.step(NEUTRAL)
+    x, y, z = timestep.observation["state"][0:3]
+    yaw = timestep.observation["state"][8]
+    dx = x - (20.0 - z / math.tan(math.radians(15.0)))
+    expected = -0.0005 * dx ** 2 - 0.05 * abs(y) - 0.03 * abs(z) - 0.3 * abs(yaw) + 1.0
+    assert timestep.reward == pytest.approx(expected, rel=1e-9)
+    assert timestep.reward != pytest.approx(1.0, abs=0.1)   # every term contributes here
+
+
+def test_same_seed_same_episode_and_starts_vary():
+    def rollout(seed):
+        env = mjland.load("land_random", seed=seed, state=True, turbulence="moderate")
+        starts, images = [], []
+        for _ in range(2):
+            timestep = env.reset()
+            starts.append(timestep.observation["state"][:6].copy())
+            for _ in range(5):
+                timestep = env.step(NEUTRAL)
+            images.append(timestep.observation["image"].copy())
+        return np.array(starts), images, timestep.observation["state"]
+
+    a, b, c = rollout(3), rollout(3), rollout(4)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[2], b[2])
+    assert all(np.array_equal(i, j) for i, j in zip(a[1], b[1]))
+    assert not np.array_equal(a[0][0], a[0][1])      # a new start each episode
+    assert not np.array_equal(a[0], c[0])            # another seed, other starts
+
+
+def test_random_starts_cover_the_documented_ranges():
+    env = mjland.load("land_random", seed=0, state=True)
+    aligned, crosswise = [], []
+    for _ in range(80):
+        env.task.initialize_episode(env.physics)
+        start = env.task.start
+        (crosswise if abs(start.heading) > math.radians(45) else aligned).append(start)
+    assert 0.12 < len(crosswise) / 80 < 0.4
+    xs = [s.position[0] for s in aligned]
+    ys = [s.position[1] for s in aligned]
+    assert -30 <= min(xs) and max(xs) <= -10 and min(ys) < -5 and max(ys) > 5
+    assert all(9 <= s.position[2] <= 14 and 9.5 <= s.speed <= 13 for s in aligned + crosswise)
+    assert all(abs(s.heading) <= math.radians(20) for s in aligned)
+    assert {math.copysign(1, s.position[1]) for s in crosswise} == {1.0, -1.0}
+
+
+@pytest.mark.parametrize("action, message", [
+    (np.array([0, 0, np.nan, 0, 0, 0.2]), "NaN"),
+    (np.array([0, 0, 0, 0, 0, np.inf]), "throttle"),
+    (np.zeros(5), "shape"),
+    (np.zeros((2, 6)), "shape"),
+])
+def test_bad_action_raises_and_env_stays_usable(action, message):
+    env = mjland.load("land_case1")
+    env.reset()
+    with pytest.raises(ValueError, match=message):
+        env.step(action)
+    assert env.reset().first()
+    assert env.step(NEUTRAL).mid()
+
+
+def test_bad_options_name_the_problem():
+    with pytest.raises(ValueError, match="land_case1, land_case2, land_case3, land_random"):
+        mjland.load("land_case4")
+    with pytest.raises(ValueError, match="light"):
+        mjland.load("land_case1", turbulence="hurricane")
+    with pytest.raises(ValueError, match="direct"):
+        mjland.load("land_case1", image_pipeline="fisheye")
+    with pytest.raises(ValueError, match="wind"):
+        mjland.load("land_case1", wind=(1.0, 2.0))
+    with pytest.raises(ValueError, match="multiple"):
+        mjland.load("land_case1", control_timestep=0.041)
+
+
+def test_steady_wind_is_air_relative():
+    """A 3 m/s headwind (air moving towards -x) adds 3 m/s of airspeed at the same ground speed."""
+    env = mjland.load("land_case1", wind=(-3.0, 0.0, 0.0))
+    env.reset()
+    env.step(NEUTRAL)
+    ground_speed = np.linalg.norm(env.physics.velocity())
+    assert env.physics.airspeed() == pytest.approx(ground_speed + 3.0, abs=0.3)
+
+
+def test_turbulence_moves_the_air():
+    env = mjland.load("land_case1", turbulence="moderate", seed=1)
+    env.reset()
+    winds = []
+    for _ in range(60):
+        env.step(NEUTRAL)
+        winds.append(env.physics.wind)
+    winds = np.array(winds)
+    assert winds.std(axis=0).max() > 0.3
+    calm = mjland.load("land_case1")
+    calm.reset()
+    calm.step(NEUTRAL)
+    assert calm.physics.wind == (0.0, 0.0, 0.0)
