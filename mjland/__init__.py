@@ -12,6 +12,7 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 if os.environ.get("MUJOCO_GL") in ("egl", "osmesa"):
     os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
+from mjland.policies import load_policy  # noqa: E402,F401
 from mjland.tasks import SUITE  # noqa: E402
 
 TASKS = tuple(SUITE.keys())

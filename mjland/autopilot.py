@@ -38,6 +38,7 @@ class Autopilot:
     FLAPS = 0.35                 # rad, landing flaps
     AIM_X = 18.0                 # m, where the glide path meets the ground
     FINAL_LENGTH = 60.0          # m of straight final planned after a 90 deg turn
+    FINAL_PER_OFFSET = 10.0      # m of extra final per metre of lateral offset
     AIM_BORDER_MARGIN = 15.0     # m, the aim point stays this far before the far x border
     GLIDE_LIMITS_DEG = (-14.0, -2.0)
     FLARE_TAU = 0.8              # s, time constant of the exponential flare
@@ -112,8 +113,8 @@ class Autopilot:
         turn_radius = ground_speed * ground_speed / (GRAVITY * math.tan(self._bank_limit))
         # Past the turn, keep a straight final whose length grows with the turn still to fly.
         rollout_x = x + turn_radius * math.sin(min(heading_change, math.pi / 2))
-        aim_x = max(self.AIM_X, min(rollout_x + self.FINAL_LENGTH * min(heading_change / (math.pi / 2), 1.0),
-                                    self._aim_x_limit))
+        final = self.FINAL_LENGTH * min(heading_change / (math.pi / 2), 1.0) + self.FINAL_PER_OFFSET * abs(y)
+        aim_x = max(self.AIM_X, min(rollout_x + final, self._aim_x_limit))
         path_to_go = turn_radius * heading_change + max(aim_x - rollout_x, 5.0)
         glide = _clip(-math.atan2(height, path_to_go), *map(math.radians, self.GLIDE_LIMITS_DEG))
         sink_glide = speed * math.sin(glide)
@@ -166,18 +167,18 @@ def fly(env, policy):
     return env.task.outcome, total
 
 
-_TASK = flags.DEFINE_string("task", "land_case1", "Task name.")
-_SEED = flags.DEFINE_integer("seed", 0, "Seed of the start draws and turbulence.")
-_TURBULENCE = flags.DEFINE_string("turbulence", None, "light, moderate or severe.")
-
-
 def main(argv):
     del argv
     import mjland
-    env = mjland.load(_TASK.value, seed=_SEED.value, turbulence=_TURBULENCE.value)
+    options = flags.FLAGS
+    env = mjland.load(options.task, seed=options.seed, turbulence=options.turbulence)
     outcome, _ = fly(env, Autopilot(env))
     print(json.dumps(outcome))
 
 
 if __name__ == "__main__":
+    # Flags live here: `python -m` runs this file beside the copy that `import mjland` loads.
+    flags.DEFINE_string("task", "land_case1", "Task name.")
+    flags.DEFINE_integer("seed", 0, "Seed of the start draws and turbulence.")
+    flags.DEFINE_string("turbulence", None, "light, moderate or severe.")
     app.run(main)

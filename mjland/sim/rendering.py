@@ -70,3 +70,11 @@ class OnboardCamera:
 
     def close(self):
         self._renderer.close()
+
+
+def chase_camera(physics, distance=4.0, azimuth=160.0, elevation=-15.0) -> mujoco.MjvCamera:
+    """A free camera looking at the aircraft's centre of mass (for videos and checks)."""
+    camera = mujoco.MjvCamera()
+    camera.lookat[:] = physics.data.qpos[0:3]
+    camera.distance, camera.azimuth, camera.elevation = distance, azimuth, elevation
+    return camera

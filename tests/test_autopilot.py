@@ -1,0 +1,52 @@
+"""The scripted autopilot lands every paper case and most random starts (the landability proof)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import mjland
+from mjland.autopilot import fly
+
+
+@pytest.mark.parametrize("task", ["land_case1", "land_case2", "land_case3"])
+def test_autopilot_lands_the_paper_cases(task):
+    env = mjland.load(task)
+    outcome, episode_return = fly(env, mjland.load_policy("autopilot", env))
+    assert outcome["terminated_by"] == "touchdown"
+    assert outcome["landed"], outcome
+    assert outcome["final_height"] < 0.2 and outcome["lateral_error"] < 0.5     # the paper's criteria
+    assert 0.0 < outcome["touchdown_x"] < 50.0
+    assert episode_return > 0.0
+
+
+def test_autopilot_lands_90_percent_of_random_starts():
+    env = mjland.load("land_random", seed=0)
+    policy = mjland.load_policy("autopilot", env)
+    outcomes = [fly(env, policy)[0] for _ in range(50)]
+    assert np.mean([o["landed"] for o in outcomes]) >= 0.9
+
+
+def test_autopilot_needs_its_feedback():
+    """Flying the autopilot's first command open-loop does not land: the feedback is doing the work."""
+    env = mjland.load("land_case2")
+    policy = mjland.load_policy("autopilot", env)
+    first = policy(env.reset())
+    timestep = env.reset()
+    while not timestep.last():
+        timestep = env.step(first)
+    assert not env.task.outcome["landed"]
+
+
+def test_command_line_prints_the_outcome():
+    result = subprocess.run([sys.executable, "-m", "mjland.autopilot", "--task", "land_case1"],
+                            capture_output=True, text=True, timeout=120, check=True)
+    outcome = json.loads(result.stdout.strip().splitlines()[-1])
+    assert outcome["landed"] is True and outcome["terminated_by"] == "touchdown"
+
+
+def test_unknown_policy_lists_the_valid_ones(case1_env):
+    with pytest.raises(ValueError, match="autopilot"):
+        mjland.load_policy("pilot", case1_env)
