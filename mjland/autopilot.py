@@ -13,6 +13,7 @@ State feedback on the privileged flight state (mjland.tasks.STATE_LAYOUT):
   on the glide and idles in the flare.
 
     python -m mjland.autopilot --task land_case1      # one episode, prints the outcome as JSON
+    python -m mjland.autopilot --task land_random --episodes 50 --seed 0   # plus a summary line
 """
 
 import json
@@ -81,6 +82,7 @@ class Autopilot:
     def act(self, state):
         x, y, z, vx, vy, vz, roll, pitch, yaw, wx, wy, wz = state[:12]
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        airspeed = float(np.linalg.norm(state[18:21]))   # pitot: what the throttle holds
         ground_speed = max(math.hypot(vx, vy), 1.0)
         track = math.atan2(vy, vx)
 
@@ -135,7 +137,7 @@ class Autopilot:
         else:
             weight = 2.65 * GRAVITY
             thrust = self._trim["throttle"] * aero.MAX_THRUST + weight * math.sin(gamma_cmd)
-            throttle = _clip(thrust / aero.MAX_THRUST + self.K_SPEED * (self.APPROACH_SPEED - speed), 0.0, 1.0)
+            throttle = _clip(thrust / aero.MAX_THRUST + self.K_SPEED * (self.APPROACH_SPEED - airspeed), 0.0, 1.0)
         return np.array([aileron, -aileron, elevator, rudder, self.FLAPS, throttle])
 
     def _l1_acceleration(self, y, track, ground_speed):
@@ -172,8 +174,16 @@ def main(argv):
     import mjland
     options = flags.FLAGS
     env = mjland.load(options.task, seed=options.seed, turbulence=options.turbulence)
-    outcome, _ = fly(env, Autopilot(env))
-    print(json.dumps(outcome))
+    policy = Autopilot(env)
+    outcomes = []
+    for _ in range(options.episodes):
+        outcome, _ = fly(env, policy)
+        outcomes.append(outcome)
+        print(json.dumps(outcome))
+    if options.episodes > 1:
+        landed = sum(o["landed"] for o in outcomes)
+        print(json.dumps(dict(task=options.task, seed=options.seed, turbulence=options.turbulence,
+                              episodes=len(outcomes), landed=landed, success_rate=landed / len(outcomes))))
 
 
 if __name__ == "__main__":
@@ -181,4 +191,5 @@ if __name__ == "__main__":
     flags.DEFINE_string("task", "land_case1", "Task name.")
     flags.DEFINE_integer("seed", 0, "Seed of the start draws and turbulence.")
     flags.DEFINE_string("turbulence", None, "light, moderate or severe.")
+    flags.DEFINE_integer("episodes", 1, "Episodes to fly; more than one also prints a summary line.", lower_bound=1)
     app.run(main)

@@ -41,6 +41,7 @@ STATE_LAYOUT = (
     ("body_rates", 3),          # angular velocity in body FLU, rad/s
     ("surfaces", 5),            # actual left_aileron, right_aileron, elevator, rudder, flaps, rad
     ("throttle", 1),            # lagged throttle state, 0..1
+    ("air_velocity", 3),        # air-relative velocity in body FLU (pitot and vanes), m/s
 )
 STATE_SIZE = sum(n for _, n in STATE_LAYOUT)
 
@@ -119,7 +120,8 @@ class Landing(base.Task):
           start: a `Start`, or a callable rng -> `Start` drawn at every reset.
           borders: the `Borders` of the flight area.
           wind: steady wind, world frame (velocity of the air), m/s; default none.
-          turbulence_level: None or one of `turbulence.LEVELS` (Dryden, MIL-F-8785C).
+          turbulence_level: None, one of `turbulence.LEVELS` (Dryden, MIL-F-8785C
+            light/moderate/severe), or the wind speed at 20 ft W20 in m/s.
           state: also observe the privileged `state` vector.
           image_pipeline: 'direct' (render 128x128) or 'paper' (640x480 -> 128x128).
           seed: seeds the start draws and the turbulence (separate streams).
@@ -130,9 +132,6 @@ class Landing(base.Task):
         wind = np.zeros(3) if wind is None else np.asarray(wind, dtype=float)
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise ValueError(f"wind must be 3 finite numbers (world m/s), got {wind!r}")
-        if turbulence_level is not None and turbulence_level not in turbulence.LEVELS:
-            raise ValueError(f"Unknown turbulence level {turbulence_level!r}; valid: "
-                             f"{sorted(turbulence.LEVELS)} or None")
         self._start = start
         self.borders = borders
         self._wind = wind
@@ -144,8 +143,8 @@ class Landing(base.Task):
         self._control_timestep = control_timestep
         seeds = np.random.SeedSequence(seed).spawn(2)
         self._start_rng = np.random.default_rng(seeds[0])
-        self._turbulence = (turbulence.DrydenTurbulence(turbulence_level, np.random.default_rng(seeds[1]))
-                            if turbulence_level else None)
+        self._turbulence = (None if turbulence_level is None else
+                            turbulence.DrydenTurbulence(turbulence_level, np.random.default_rng(seeds[1])))
         self._camera = None
         self.outcome = None
 
@@ -271,7 +270,7 @@ class Landing(base.Task):
 def flight_state_vector(physics) -> np.ndarray:
     """The privileged `state` observation, laid out as STATE_LAYOUT."""
     return np.concatenate([physics.position(), physics.velocity(), physics.orientation(), physics.body_rates(),
-                           physics.surface_deflections(), [physics.throttle()]])
+                           physics.surface_deflections(), [physics.throttle()], physics.air_velocity_body()])
 
 
 def _environment(start, borders, control_timestep=CONTROL_TIMESTEP, time_limit=TIME_LIMIT, wind=None,

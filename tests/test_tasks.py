@@ -36,12 +36,14 @@ def test_specs_and_first_observation():
     timestep = env.reset()
     assert timestep.observation["image"].shape == (128, 128, 1)
     state = timestep.observation["state"]
-    assert state.shape == (STATE_SIZE,) == (18,)
+    assert state.shape == (STATE_SIZE,) == (21,)
     np.testing.assert_allclose(state[0:3], [-25, 0, 12])          # position
     np.testing.assert_allclose(state[3:6], [10, 0, 0])             # velocity along +x
     assert state[6] == pytest.approx(0) and state[8] == pytest.approx(0)
     assert state[7] == pytest.approx(math.radians(6.47), abs=2e-3)  # level trim pitch at 10 m/s
     np.testing.assert_allclose(state[12:17], [-0.35, -0.35, -0.35, 0.0, -0.35])   # paper's initial deflections
+    alpha = state[7]
+    np.testing.assert_allclose(state[18:21], [10 * np.cos(alpha), 0.0, -10 * np.sin(alpha)], atol=1e-9)  # body FLU air
     image_only = mjland.load("land_case1")
     assert list(image_only.observation_spec()) == ["image"]
 

@@ -111,3 +111,13 @@ def test_standstill_is_finite():
     turb = turbulence.DrydenTurbulence("light", np.random.default_rng(2))
     out = np.array([turb.step(0.0, 0.0, DT) for _ in range(100)])
     assert out.shape == (100, 3) and np.all(np.isfinite(out))
+
+
+def test_numeric_w20_matches_the_named_level_and_bad_values_are_refused():
+    named = turbulence.DrydenTurbulence("light", np.random.default_rng(5))
+    numeric = turbulence.DrydenTurbulence(15 * 0.514444, np.random.default_rng(5))
+    for _ in range(20):
+        np.testing.assert_array_equal(named.step(11.0, 8.0, 0.04), numeric.step(11.0, 8.0, 0.04))
+    for bad in (-1.0, float("nan"), "gusty", True):
+        with pytest.raises(ValueError, match="light"):
+            turbulence.DrydenTurbulence(bad, np.random.default_rng(0))

@@ -39,6 +39,17 @@ LEVELS = {"light": 15 * KT, "moderate": 30 * KT, "severe": 45 * KT}
 V_MIN = 1.0  # m/s, airspeed floor for the filter time constants
 
 
+def wind_at_20_ft(level):
+    """W20 in m/s of a level name, or of a non-negative number taken as W20 in m/s itself."""
+    if isinstance(level, str):
+        if level not in LEVELS:
+            raise ValueError(f"unknown turbulence level {level!r}; valid: {sorted(LEVELS)} or W20 in m/s")
+        return LEVELS[level]
+    if isinstance(level, bool) or not isinstance(level, (int, float)) or not 0 <= level < math.inf:
+        raise ValueError(f"turbulence must be one of {sorted(LEVELS)} or a wind speed W20 >= 0 in m/s, got {level!r}")
+    return float(level)
+
+
 def dryden_parameters(altitude_m, w20):
     """Low-altitude Dryden intensities and scale lengths (MIL-F-8785C).
 
@@ -78,15 +89,13 @@ class DrydenTurbulence:
     """Dryden gust generator; output in turbulence axes (x fwd, y left, z up).
 
     Args:
-        level: one of LEVELS ("light", "moderate", "severe").
+        level: one of LEVELS ("light", "moderate", "severe"), or W20 in m/s.
         rng: numpy Generator, the only source of randomness.
     """
 
     def __init__(self, level, rng):
-        if level not in LEVELS:
-            raise ValueError(f"unknown turbulence level {level!r}; valid: {sorted(LEVELS)}")
         self.level = level
-        self.w20 = LEVELS[level]
+        self.w20 = wind_at_20_ft(level)
         self.rng = rng
         self.reset()
 
