@@ -182,8 +182,12 @@ def main(argv):
         print(json.dumps(outcome))
     if options.episodes > 1:
         landed = sum(o["landed"] for o in outcomes)
+        # The paper's looser criterion: final height < 0.2 m and lateral error < 0.5 m at touchdown.
+        paper = sum(o["lateral_error"] is not None and o["final_height"] < 0.2 and o["lateral_error"] < 0.5
+                    for o in outcomes)
         print(json.dumps(dict(task=options.task, seed=options.seed, turbulence=options.turbulence,
-                              episodes=len(outcomes), landed=landed, success_rate=landed / len(outcomes))))
+                              episodes=len(outcomes), landed=landed, success_rate=landed / len(outcomes),
+                              paper_criterion_rate=paper / len(outcomes))))
 
 
 if __name__ == "__main__":

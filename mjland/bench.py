@@ -48,7 +48,7 @@ from mjland.tasks import TIME_LIMIT
 
 TASK = "land_case1"
 TRIM_SPEED = 10.0           # m/s, the land_case1 start speed
-BARE_RESET_HEIGHT = 3.0     # m: without aerodynamics the aircraft falls; reset before it hits the ground
+BARE_RESET_X = 50.0         # m: the bare loops restart where the env's episode ends (x border)
 FLOOR = "floor: mj_step x10 + render 128 + grey"
 
 
@@ -90,6 +90,9 @@ def initial_state() -> dict:
 def _bare(state: dict):
     """A bare MjModel/MjData of runway.xml, and a function that resets the data to `state`."""
     model = mujoco.MjModel.from_xml_path(str(asset_path("runway.xml")))
+    # Without aerodynamics the aircraft would fall and the camera would film other views than the
+    # trimmed env's: with gravity off it coasts at the start's height and speed, like the env.
+    model.opt.gravity[:] = 0.0
     data = mujoco.MjData(model)
 
     def reset():
@@ -103,12 +106,12 @@ def _bare(state: dict):
 
 
 def make_bare_physics(state: dict):
-    """10 `mj_step` substeps without aerodynamics or pixels (reset when low)."""
+    """10 `mj_step` substeps without aerodynamics or pixels (reset at the x border)."""
     model, data, reset = _bare(state)
 
     def step():
         mujoco.mj_step(model, data, nstep=10)
-        if data.qpos[2] < BARE_RESET_HEIGHT:
+        if data.qpos[0] > BARE_RESET_X:
             reset()
             return True
         return False
@@ -116,7 +119,7 @@ def make_bare_physics(state: dict):
 
 
 def make_floor(state: dict):
-    """The floor: 10 `mj_step` substeps + one 128x128 onboard frame + greyscale (reset when low)."""
+    """The floor: 10 `mj_step` substeps + one 128x128 onboard frame + greyscale (reset at the x border)."""
     model, data, reset = _bare(state)
     renderer = mujoco.Renderer(model, IMAGE_SIZE, IMAGE_SIZE)
     option = mujoco.MjvOption()
@@ -126,7 +129,7 @@ def make_floor(state: dict):
         mujoco.mj_step(model, data, nstep=10)
         renderer.update_scene(data, camera="onboard", scene_option=option)
         to_grey(renderer.render())
-        if data.qpos[2] < BARE_RESET_HEIGHT:
+        if data.qpos[0] > BARE_RESET_X:
             reset()
             return True
         return False
@@ -147,7 +150,7 @@ def make_aero_physics(state: dict):
 
     def step():
         physics.step(10)
-        if physics.height() < BARE_RESET_HEIGHT or physics.position()[0] > 50.0:
+        if physics.position()[0] > BARE_RESET_X:
             _task_reset(env)
             physics.set_control(action)
             return True

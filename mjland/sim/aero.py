@@ -84,8 +84,11 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-def lift_coefficient(alpha: float, flaps: float = 0.0, aileron_sum: float = 0.0) -> float:
-    """CL at angle of attack `alpha` (rad), flap and symmetric-aileron deflections (rad)."""
+def lift_coefficient(alpha: float, flaps: float = 0.0, aileron_sum: float = 0.0, plate: float = None) -> float:
+    """CL at angle of attack `alpha` (rad), flap and symmetric-aileron deflections (rad).
+
+    `plate` is `flat_plate_weight(alpha)`, computed here unless the caller has it.
+    """
     if alpha >= 0.0:
         attached = CL0 + alpha * (CL_A + alpha * (CL_A2 + alpha * CL_A3))
     else:
@@ -93,24 +96,27 @@ def lift_coefficient(alpha: float, flaps: float = 0.0, aileron_sum: float = 0.0)
     stall = _sigmoid(STALL_SHARPNESS * (alpha - (ALPHA_STALL + ALPHA_STALL_DF * flaps)))
     cl = (1.0 - stall) * attached + stall * (CL_STALL0 + CL_STALL_A * alpha)
     cl += CL_DF * flaps + CL_DA_SUM * aileron_sum
-    plate = flat_plate_weight(alpha)
+    if plate is None:
+        plate = flat_plate_weight(alpha)
     return (1.0 - plate) * cl + plate * 2.0 * math.sin(alpha) * math.cos(alpha)
 
 
 def flat_plate_weight(alpha: float) -> float:
     """0 in attached flow, 1 far beyond stall on either side."""
     return min(1.0, _sigmoid(FLAT_PLATE_SHARPNESS * (alpha - FLAT_PLATE_ALPHA_HIGH))
-                          + _sigmoid(FLAT_PLATE_SHARPNESS * (FLAT_PLATE_ALPHA_LOW - alpha)))
+               + _sigmoid(FLAT_PLATE_SHARPNESS * (FLAT_PLATE_ALPHA_LOW - alpha)))
 
 
-def drag_coefficient(alpha: float, beta: float = 0.0, flaps: float = 0.0, aileron_sum: float = 0.0) -> float:
+def drag_coefficient(alpha: float, beta: float = 0.0, flaps: float = 0.0, aileron_sum: float = 0.0,
+                     plate: float = None) -> float:
     """CD at angle of attack and sideslip (rad), flap and symmetric-aileron deflections (rad)."""
     a = _clip(alpha, -CD_ALPHA_LIMIT, CD_ALPHA_LIMIT)
     cd = CD0 + a * (CD_A + a * CD_A2) + CD_B2 * beta * beta
     cd += CD_DF * flaps + CD_DF2 * flaps * flaps
     cd += CD_DA_SUM * aileron_sum + CD_DA_SUM2 * aileron_sum * aileron_sum
     s = math.sin(alpha)
-    plate = flat_plate_weight(alpha)
+    if plate is None:
+        plate = flat_plate_weight(alpha)
     return (1.0 - plate) * cd + plate * (CD_POST_STALL + 2.0 * s * s)
 
 
@@ -148,8 +154,9 @@ def forces_and_moments(u, v, w, p, q, r, left_aileron, right_aileron, elevator, 
     aileron_sum = left_aileron + right_aileron
     delta_a = 0.5 * (left_aileron - right_aileron)
 
-    lift = qbar_s * lift_coefficient(alpha, flaps, aileron_sum)
-    drag = qbar_s * drag_coefficient(alpha, beta, flaps, aileron_sum)
+    plate = flat_plate_weight(alpha)
+    lift = qbar_s * lift_coefficient(alpha, flaps, aileron_sum, plate)
+    drag = qbar_s * drag_coefficient(alpha, beta, flaps, aileron_sum, plate)
     side = qbar_s * CY_B * beta
 
     p_hat = p * WING_SPAN / (2.0 * airspeed)

@@ -138,7 +138,7 @@ class LandingPhysics(dm_mujoco.Physics):
         bu = r[0] * ax + r[3] * ay + r[6] * az
         bv = r[1] * ax + r[4] * ay + r[7] * az
         bw = r[2] * ax + r[5] * ay + r[8] * az
-        q = data.qpos
+        q = data.qpos.tolist()
         s = self._surface_qpos
         fx, fy, fz, l, m, n = aero.forces_and_moments(
             bu, -bv, -bw, wx, -wy, -wz, q[s[0]], q[s[1]], q[s[2]], q[s[3]], q[s[4]])

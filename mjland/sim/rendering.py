@@ -23,7 +23,8 @@ _LUMA = np.array([0.299, 0.587, 0.114], np.float32)
 HEADLESS_HELP = (
     "Headless rendering needs EGL or OSMesa. On Debian/Ubuntu: "
     "`apt-get install libegl1 libgl1-mesa-dri` (EGL, set MUJOCO_GL=egl) or "
-    "`apt-get install libosmesa6` (set MUJOCO_GL=osmesa).")
+    "`apt-get install libosmesa6` (set MUJOCO_GL=osmesa). MUJOCO_GL is read when mujoco is first "
+    "imported: set it before, or import mjland first (it picks egl when there is no display).")
 
 
 def make_renderer(model: mujoco.MjModel, height: int, width: int, shadows: bool = False) -> mujoco.Renderer:
