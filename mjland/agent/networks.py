@@ -1,0 +1,88 @@
+"""Actor and critic networks (the paper's Figure 4) and the cheaper variants of the `fast` preset.
+
+Images arrive as uint8 (B, H, W, 1) and are scaled to [0, 1] here, on the device.
+
+Paper (Figure 4; filter counts and widths are not given, these are ours):
+  encoder: 3 x [conv 5x5 stride 2 (pad 2) -> 2x2 max-pool -> ReLU], 32 filters each:
+           128x128 -> 64 -> 32 -> 16 -> 8 -> 4 -> 2, i.e. 32 x 2 x 2 = 128 features;
+  actor:   encoder -> FC 200 -> ReLU -> FC 200 -> ReLU -> FC 6 -> tanh, scaled to the action spec;
+  critic:  encoder -> [features, action] -> FC 200 -> ReLU -> FC 200 -> ReLU -> FC 1.
+The paper puts a ReLU on the Q output; we leave it linear because equation (1) has negative returns,
+which a ReLU output could not represent.
+"""
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+
+class ConvEncoder(nn.Module):
+    """3 x [conv 5x5 stride 2 -> max-pool 2x2 -> ReLU]; optional 2x2 average downsampling first."""
+
+    def __init__(self, channels=(32, 32, 32), image_size=128, downsample=1):
+        super().__init__()
+        layers, in_channels = [], 1
+        for out_channels in channels:
+            layers += [nn.Conv2d(in_channels, out_channels, 5, stride=2, padding=2), nn.MaxPool2d(2), nn.ReLU()]
+            in_channels = out_channels
+        self.downsample = downsample
+        self.net = nn.Sequential(*layers)
+        with torch.no_grad():
+            self.out_features = self.net(torch.zeros(1, 1, image_size // downsample, image_size // downsample)).numel()
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        x = image.permute(0, 3, 1, 2).float() / 255.0       # (B, H, W, 1) uint8 -> (B, 1, H, W) float
+        if self.downsample > 1:
+            x = F.avg_pool2d(x, self.downsample)
+        return self.net(x).flatten(1)
+
+
+def mlp(in_features: int, hidden, out_features: int) -> nn.Sequential:
+    layers = []
+    for width in hidden:
+        layers += [nn.Linear(in_features, width), nn.ReLU()]
+        in_features = width
+    layers.append(nn.Linear(in_features, out_features))
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    """Image -> six commands: tanh output scaled to [minimum, maximum] of the action spec."""
+
+    def __init__(self, encoder: ConvEncoder, hidden, minimum, maximum):
+        super().__init__()
+        self.encoder = encoder
+        self.head = mlp(encoder.out_features, hidden, len(minimum))
+        minimum, maximum = torch.as_tensor(minimum, dtype=torch.float32), torch.as_tensor(maximum, dtype=torch.float32)
+        self.register_buffer("scale", (maximum - minimum) / 2)
+        self.register_buffer("centre", (maximum + minimum) / 2)
+
+    def forward(self, image: torch.Tensor, features: torch.Tensor = None) -> torch.Tensor:
+        if features is None:
+            features = self.encoder(image)
+        return self.centre + self.scale * torch.tanh(self.head(features))
+
+
+class ImageCritic(nn.Module):
+    """Q(image, action): the action joins the image features at the first fully connected layer."""
+
+    def __init__(self, encoder: ConvEncoder, hidden, action_dim: int):
+        super().__init__()
+        self.encoder = encoder
+        self.head = mlp(encoder.out_features + action_dim, hidden, 1)
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor, features: torch.Tensor = None):
+        if features is None:
+            features = self.encoder(observation)
+        return self.head(torch.cat([features, action], dim=1)).squeeze(1)
+
+
+class StateCritic(nn.Module):
+    """Q(privileged state, action) for the asymmetric actor-critic: the deployed actor stays image-only."""
+
+    def __init__(self, state_dim: int, hidden, action_dim: int):
+        super().__init__()
+        self.head = mlp(state_dim + action_dim, hidden, 1)
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor, features: torch.Tensor = None):
+        return self.head(torch.cat([state, action], dim=1)).squeeze(1)

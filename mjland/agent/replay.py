@@ -1,0 +1,327 @@
+"""Replay memory for image observations: each frame stored once, uint8, in a preallocated ring.
+
+Layout (one row per slot i of a ring of `capacity` slots, all arrays allocated up front):
+
+    frame[i]     uint8   image_shape       the observation written into slot i
+    state[i]     float32 (state_dim,)      privileged state for an asymmetric critic (may be 0 wide)
+    action[i]    float32 (action_dim,)     } the transition that starts at slot i:
+    reward[i]    float32                   } frame i -> frame (i + 1) % capacity,
+    discount[i]  float32                   } 0 for a terminal step, 1 otherwise (truncation keeps 1)
+    valid[i]     bool                      } True while both of its frames belong to one episode
+
+An episode of T steps uses T + 1 slots; its final frame has no valid transition after it, so the
+first frame of the next episode is never paired with it. n-step returns are built at sample time
+by following the chain of valid transitions.
+
+Bytes per transition = H*W*C + 4*action_dim + 4 + 4 + 4*state_dim + 1. At the default shapes
+(128x128x1 frames, 6 actions) that is 16,384 + 24 + 4 + 4 + 84 + 1 = 16,501 B with state_dim=21
+(16,417 B without state): about 1.65 GB per 100k transitions. Storing the frame once instead of
+as obs + next_obs halves the image memory, and uint8 instead of float32 quarters it again.
+"""
+
+import os
+import zipfile
+
+import numpy as np
+
+_GIB = 2.0 ** 30
+_MAGIC = "mjland.ImageReplay"
+_VERSION = 1
+_RING_FIELDS = ("frame", "state", "action", "reward", "discount", "valid")
+
+
+def available_memory():
+    """Bytes of memory available to a new allocation, or None where the system does not say.
+
+    Reads MemAvailable from /proc/meminfo (it counts reclaimable page cache), falling back to the
+    free physical pages from sysconf.
+    """
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+class ImageReplay:
+    """Ring buffer of uint8 frames with per-slot transitions and n-step sampling.
+
+    Args:
+        capacity: number of slots (frames); at least 2.
+        image_shape: shape of one frame, e.g. (128, 128, 1); frames must be uint8.
+        action_dim: width of an action.
+        state_dim: width of the privileged state stored with each frame (0: none).
+        memory_fraction: the buffer may use at most this fraction of the available memory.
+    """
+
+    def __init__(self, capacity, image_shape=(128, 128, 1), action_dim=6, state_dim=0,
+                 memory_fraction=0.8):
+        capacity, image_shape = int(capacity), tuple(int(n) for n in image_shape)
+        action_dim, state_dim = int(action_dim), int(state_dim)
+        if capacity < 2:
+            raise ValueError(f"capacity must be at least 2 (a frame and its successor), got {capacity}")
+        if not 0.0 < memory_fraction <= 1.0:
+            raise ValueError(f"memory_fraction must be in (0, 1], got {memory_fraction}")
+        self._check_memory(capacity, image_shape, action_dim, state_dim, memory_fraction)
+        self.capacity, self.image_shape = capacity, image_shape
+        self.action_dim, self.state_dim = action_dim, state_dim
+        self._frame = np.zeros((capacity,) + image_shape, np.uint8)
+        self._state = np.zeros((capacity, state_dim), np.float32)
+        self._action = np.zeros((capacity, action_dim), np.float32)
+        self._reward = np.zeros(capacity, np.float32)
+        self._discount = np.zeros(capacity, np.float32)
+        self._valid = np.zeros(capacity, bool)
+        # Slot of the latest frame; starting at the last slot makes the first frame land in slot 0.
+        self._pos = capacity - 1
+        self._open = False
+        self._size = 0   # slots written so far (capacity once the ring has wrapped)
+
+    # -- memory ---------------------------------------------------------------------------------
+
+    @staticmethod
+    def required_bytes(capacity, image_shape=(128, 128, 1), action_dim=6, state_dim=0):
+        """Bytes the buffer's arrays take.
+
+        Args:
+            capacity: number of slots.
+            image_shape: shape of one uint8 frame.
+            action_dim: width of an action.
+            state_dim: width of the stored state.
+        """
+        per_slot = int(np.prod(image_shape)) + 4 * action_dim + 4 + 4 + 4 * state_dim + 1
+        return int(capacity) * per_slot
+
+    @classmethod
+    def _check_memory(cls, capacity, image_shape, action_dim, state_dim, fraction):
+        """Raises MemoryError before allocating when the buffer would not fit.
+
+        np.zeros commits pages lazily, so without this check the failure would come hours later.
+        """
+        available = available_memory()
+        if available is None:
+            return
+        required = cls.required_bytes(capacity, image_shape, action_dim, state_dim)
+        budget = fraction * available
+        if required <= budget:
+            return
+        per_transition = required // capacity
+        raise MemoryError(
+            f"ImageReplay capacity {capacity} needs {per_transition} bytes per transition, "
+            f"{required / _GIB:.2f} GiB in all, but only {available / _GIB:.2f} GiB is available; "
+            f"the largest capacity that fits in {fraction:.0%} of it is {int(budget // per_transition)}")
+
+    @property
+    def nbytes(self):
+        """Total bytes of the buffer's arrays."""
+        return sum(getattr(self, "_" + name).nbytes for name in _RING_FIELDS)
+
+    @property
+    def bytes_per_transition(self):
+        """Bytes of all arrays divided by the capacity."""
+        return self.nbytes // self.capacity
+
+    def __len__(self):
+        """Number of valid (sampleable) transitions."""
+        return int(np.count_nonzero(self._valid))
+
+    # -- writing --------------------------------------------------------------------------------
+
+    def add_first(self, image, state=None):
+        """Starts an episode by writing its first frame.
+
+        Args:
+            image: uint8 array of image_shape.
+            state: float array (state_dim,), or None when state_dim is 0.
+        """
+        image, state = self._check_image(image), self._check_state(state)
+        q = self._write_frame(image, state)
+        # The transition ending at q would pair the previous episode's last frame with this one.
+        self._valid[q - 1] = False
+        self._open = True
+
+    def add(self, action, reward, discount, next_image, next_state=None):
+        """Records one env step: the transition from the latest frame to next_image.
+
+        A terminal step (discount 0) closes the episode; the next one starts with add_first.
+
+        Args:
+            action: the action taken, shape (action_dim,).
+            reward: the reward received, finite.
+            discount: 0 for a terminal step, 1 otherwise (a time-limit truncation keeps 1).
+            next_image: uint8 array of image_shape, the frame after the step.
+            next_state: float array (state_dim,) after the step, or None when state_dim is 0.
+        """
+        if not self._open:
+            raise ValueError("add() needs an open episode: call add_first() first "
+                             "(also after a terminal step)")
+        action = self._check_vector(action, self.action_dim, "action")
+        reward = self._check_scalar(reward, "reward")
+        discount = self._check_scalar(discount, "discount")
+        if not 0.0 <= discount <= 1.0:
+            raise ValueError(f"discount must be in [0, 1], got {discount}")
+        next_image, next_state = self._check_image(next_image), self._check_state(next_state)
+        p = self._pos
+        self._write_frame(next_image, next_state)
+        self._action[p], self._reward[p], self._discount[p] = action, reward, discount
+        self._valid[p] = True
+        self._open = discount > 0.0
+
+    def _write_frame(self, image, state):
+        """Writes a frame into the next slot and returns that slot."""
+        q = (self._pos + 1) % self.capacity
+        self._frame[q], self._state[q] = image, state
+        self._valid[q] = False   # its old transition led to a frame that is about to change
+        self._pos = q
+        self._size = max(self._size, q + 1)
+        return q
+
+    def _check_image(self, image):
+        if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
+            raise ValueError(f"image must be a uint8 numpy array, got {getattr(image, 'dtype', type(image))}")
+        if image.shape != self.image_shape:
+            raise ValueError(f"image shape must be {self.image_shape}, got {image.shape}")
+        return image
+
+    def _check_state(self, state):
+        if self.state_dim == 0:
+            if state is not None:
+                raise ValueError("this buffer stores no state (state_dim=0) but a state was given")
+            return np.zeros(0, np.float32)
+        if state is None:
+            raise ValueError(f"a state of shape ({self.state_dim},) is required (state_dim={self.state_dim})")
+        return self._check_vector(state, self.state_dim, "state")
+
+    @staticmethod
+    def _check_vector(value, width, name):
+        value = np.asarray(value, np.float32)
+        if value.shape != (width,):
+            raise ValueError(f"{name} shape must be ({width},), got {value.shape}")
+        if not np.all(np.isfinite(value)):
+            raise ValueError(f"{name} must be finite, got {value}")
+        return value
+
+    @staticmethod
+    def _check_scalar(value, name):
+        value = np.asarray(value, np.float32)
+        if value.shape != ():
+            raise ValueError(f"{name} must be a scalar, got shape {value.shape}")
+        if not np.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value}")
+        return float(value)
+
+    # -- sampling -------------------------------------------------------------------------------
+
+    def sample(self, batch_size, rng, n_step=1, gamma=0.99):
+        """Draws transitions uniformly among the valid ones, with n-step returns.
+
+        The n-step chain stops early at a terminal step (its reward included, discount 0) and
+        where the chain of valid transitions ends (the final frame of a truncated episode).
+
+        Args:
+            batch_size: number of transitions B.
+            rng: np.random.Generator that draws the indices.
+            n_step: the most steps k summed per transition.
+            gamma: per-step discount factor.
+
+        Returns:
+            dict of image (B,H,W,C) uint8, state (B,state_dim) float32 (only if state_dim > 0),
+            action (B,A), reward (B,) = sum_j gamma^j r_{i+j}, discount (B,) = gamma^k times the
+            per-step discounts, next_image and next_state k steps later.
+        """
+        if n_step < 1:
+            raise ValueError(f"n_step must be at least 1, got {n_step}")
+        starts = np.flatnonzero(self._valid)
+        if len(starts) < 1:
+            raise ValueError("sample() needs at least 1 valid transition (a frame and its "
+                             "successor in one episode); the buffer holds none")
+        idx = starts[rng.integers(0, len(starts), size=batch_size)]
+        reward, discount, nxt = self._n_step(idx, n_step, gamma)
+        batch = {"image": self._frame[idx], "action": self._action[idx],
+                 "reward": reward, "discount": discount, "next_image": self._frame[nxt]}
+        if self.state_dim:
+            batch["state"], batch["next_state"] = self._state[idx], self._state[nxt]
+        return batch
+
+    def _n_step(self, idx, n_step, gamma):
+        """Returns the n-step reward, discount and index of the frame k steps after idx."""
+        reward = self._reward[idx].astype(np.float64)
+        discount = gamma * self._discount[idx].astype(np.float64)
+        nxt = (idx + 1) % self.capacity
+        going = self._discount[idx] > 0
+        for _ in range(n_step - 1):
+            going &= self._valid[nxt]
+            j = nxt[going]
+            reward[going] += discount[going] * self._reward[j]
+            discount[going] *= gamma * self._discount[j]
+            nxt[going] = (j + 1) % self.capacity
+            going[going] = self._discount[j] > 0
+        return reward.astype(np.float32), discount.astype(np.float32), nxt
+
+    # -- checkpointing --------------------------------------------------------------------------
+
+    def save(self, path):
+        """Writes the buffer to one uncompressed .npz file, atomically (tmp file, fsync, rename).
+
+        Only the written prefix of the ring is saved until it has wrapped.
+
+        Args:
+            path: destination file name (used as given; no suffix is added).
+        """
+        path = os.fspath(path)
+        arrays = {name: getattr(self, "_" + name)[:self._size] for name in _RING_FIELDS}
+        meta = {"magic": np.array(_MAGIC), "version": np.array(_VERSION),
+                "capacity": np.array(self.capacity), "image_shape": np.array(self.image_shape),
+                "action_dim": np.array(self.action_dim), "state_dim": np.array(self.state_dim),
+                "pos": np.array(self._pos), "open": np.array(self._open),
+                "size": np.array(self._size)}
+        tmp = path + ".tmp"
+        with open(tmp, "wb") as f:   # a file object, so np.savez adds no .npz suffix
+            np.savez(f, **meta, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path, memory_fraction=0.8):
+        """Restores a buffer written by save().
+
+        Args:
+            path: the file written by save().
+            memory_fraction: as in the constructor.
+        """
+        path = os.fspath(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if not isinstance(data, np.lib.npyio.NpzFile) or "magic" not in data.files \
+                        or str(data["magic"]) != _MAGIC:
+                    raise ValueError("not an ImageReplay file")
+                return cls._from_arrays({name: data[name] for name in data.files}, memory_fraction)
+        except AttributeError:   # np.load returned a plain array (a .npy file): no context manager
+            raise ValueError(f"cannot load replay file {path!r}: not an ImageReplay file") from None
+        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as error:
+            raise ValueError(f"cannot load replay file {path!r}: {error}") from error
+
+    @classmethod
+    def _from_arrays(cls, data, memory_fraction):
+        """Builds a buffer from the loaded arrays, checking that they fit together."""
+        if int(data["version"]) != _VERSION:
+            raise ValueError(f"version {int(data['version'])} is not the supported {_VERSION}")
+        buffer = cls(int(data["capacity"]), tuple(data["image_shape"]), int(data["action_dim"]),
+                     int(data["state_dim"]), memory_fraction)
+        size, pos = int(data["size"]), int(data["pos"])
+        if not 0 <= size <= buffer.capacity or not 0 <= pos < buffer.capacity:
+            raise ValueError(f"inconsistent pointers: size {size}, pos {pos}, capacity {buffer.capacity}")
+        for name in _RING_FIELDS:
+            target = getattr(buffer, "_" + name)
+            if data[name].shape != (size,) + target.shape[1:] or data[name].dtype != target.dtype:
+                raise ValueError(f"array {name!r} has shape {data[name].shape} and dtype "
+                                 f"{data[name].dtype}, expected {(size,) + target.shape[1:]} {target.dtype}")
+            target[:size] = data[name]
+        buffer._pos, buffer._open, buffer._size = pos, bool(data["open"]), size
+        return buffer
