@@ -231,6 +231,16 @@ class Landing(base.Task):
                 and outcome["sink_rate"] <= self.LANDED_SINK_RATE)
         return outcome
 
+    def rng_state(self) -> dict:
+        """The random streams' states (start draws, turbulence), for exact resumes."""
+        return dict(start=self._start_rng.bit_generator.state,
+                    turbulence=self._turbulence.rng.bit_generator.state if self._turbulence else None)
+
+    def set_rng_state(self, state: dict) -> None:
+        self._start_rng.bit_generator.state = state["start"]
+        if self._turbulence:
+            self._turbulence.rng.bit_generator.state = state["turbulence"]
+
     # -- observation, reward, termination ----------------------------------------
     def observation_spec(self, physics):
         spec = collections.OrderedDict(image=specs.BoundedArray(

@@ -11,6 +11,7 @@ The paper puts a ReLU on the Q output; we leave it linear because equation (1) h
 which a ReLU output could not represent.
 """
 
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
@@ -53,7 +54,8 @@ class Actor(nn.Module):
         super().__init__()
         self.encoder = encoder
         self.head = mlp(encoder.out_features, hidden, len(minimum))
-        minimum, maximum = torch.as_tensor(minimum, dtype=torch.float32), torch.as_tensor(maximum, dtype=torch.float32)
+        minimum = torch.tensor(np.array(minimum), dtype=torch.float32)
+        maximum = torch.tensor(np.array(maximum), dtype=torch.float32)
         self.register_buffer("scale", (maximum - minimum) / 2)
         self.register_buffer("centre", (maximum + minimum) / 2)
 

@@ -28,6 +28,9 @@ _GIB = 2.0 ** 30
 _MAGIC = "mjland.ImageReplay"
 _VERSION = 1
 _RING_FIELDS = ("frame", "state", "action", "reward", "discount", "valid")
+_META_FIELDS = ("version", "capacity", "image_shape", "action_dim", "state_dim", "pos", "open", "size")
+_HEADER_READERS = {(1, 0): np.lib.format.read_array_header_1_0,
+                   (2, 0): np.lib.format.read_array_header_2_0}
 
 
 def available_memory():
@@ -102,6 +105,10 @@ class ImageReplay:
         """Raises MemoryError before allocating when the buffer would not fit.
 
         np.zeros commits pages lazily, so without this check the failure would come hours later.
+
+        Args:
+            capacity, image_shape, action_dim, state_dim: as in the constructor.
+            fraction: the share of the available memory the buffer may use.
         """
         available = available_memory()
         if available is None:
@@ -140,9 +147,9 @@ class ImageReplay:
             state: float array (state_dim,), or None when state_dim is 0.
         """
         image, state = self._check_image(image), self._check_state(state)
-        q = self._write_frame(image, state)
-        # The transition ending at q would pair the previous episode's last frame with this one.
-        self._valid[q - 1] = False
+        # No link from the previous slot: it holds the last frame written, whose valid flag was
+        # cleared then, so the previous episode's final frame never pairs with this one.
+        self._write_frame(image, state)
         self._open = True
 
     def add(self, action, reward, discount, next_image, next_state=None):
@@ -173,15 +180,17 @@ class ImageReplay:
         self._open = discount > 0.0
 
     def _write_frame(self, image, state):
-        """Writes a frame into the next slot and returns that slot."""
+        """Writes a frame into the next slot, which becomes the latest."""
         q = (self._pos + 1) % self.capacity
         self._frame[q], self._state[q] = image, state
-        self._valid[q] = False   # its old transition led to a frame that is about to change
+        # The old transition from q led to a frame about to be overwritten; the one into q (from
+        # the previous slot) is either being written by add() or was cleared with that slot.
+        self._valid[q] = False
         self._pos = q
         self._size = max(self._size, q + 1)
-        return q
 
     def _check_image(self, image):
+        """Returns image if it is a uint8 array of image_shape, else raises ValueError."""
         if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
             raise ValueError(f"image must be a uint8 numpy array, got {getattr(image, 'dtype', type(image))}")
         if image.shape != self.image_shape:
@@ -189,6 +198,7 @@ class ImageReplay:
         return image
 
     def _check_state(self, state):
+        """Returns state as float32 (state_dim,), an empty row when state_dim is 0."""
         if self.state_dim == 0:
             if state is not None:
                 raise ValueError("this buffer stores no state (state_dim=0) but a state was given")
@@ -199,6 +209,7 @@ class ImageReplay:
 
     @staticmethod
     def _check_vector(value, width, name):
+        """Returns value as a finite float32 vector of the given width."""
         value = np.asarray(value, np.float32)
         if value.shape != (width,):
             raise ValueError(f"{name} shape must be ({width},), got {value.shape}")
@@ -208,6 +219,7 @@ class ImageReplay:
 
     @staticmethod
     def _check_scalar(value, name):
+        """Returns value as a finite float (checked at float32, the stored precision)."""
         value = np.asarray(value, np.float32)
         if value.shape != ():
             raise ValueError(f"{name} must be a scalar, got shape {value.shape}")
@@ -253,14 +265,14 @@ class ImageReplay:
         reward = self._reward[idx].astype(np.float64)
         discount = gamma * self._discount[idx].astype(np.float64)
         nxt = (idx + 1) % self.capacity
-        going = self._discount[idx] > 0
         for _ in range(n_step - 1):
-            going &= self._valid[nxt]
+            # A chain ends where no valid transition follows: after a terminal step (add() closes
+            # the episode there) or the final frame of a truncated one. Ended chains stay put.
+            going = self._valid[nxt]
             j = nxt[going]
             reward[going] += discount[going] * self._reward[j]
             discount[going] *= gamma * self._discount[j]
             nxt[going] = (j + 1) % self.capacity
-            going[going] = self._discount[j] > 0
         return reward.astype(np.float32), discount.astype(np.float32), nxt
 
     # -- checkpointing --------------------------------------------------------------------------
@@ -291,37 +303,64 @@ class ImageReplay:
     def load(cls, path, memory_fraction=0.8):
         """Restores a buffer written by save().
 
+        Arrays are read straight into the new buffer, so loading needs no second copy in memory.
+
         Args:
             path: the file written by save().
             memory_fraction: as in the constructor.
         """
         path = os.fspath(path)
         try:
-            with np.load(path, allow_pickle=False) as data:
-                if not isinstance(data, np.lib.npyio.NpzFile) or "magic" not in data.files \
-                        or str(data["magic"]) != _MAGIC:
-                    raise ValueError("not an ImageReplay file")
-                return cls._from_arrays({name: data[name] for name in data.files}, memory_fraction)
-        except AttributeError:   # np.load returned a plain array (a .npy file): no context manager
-            raise ValueError(f"cannot load replay file {path!r}: not an ImageReplay file") from None
+            with zipfile.ZipFile(path) as archive:
+                return cls._from_archive(archive, memory_fraction)
         except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as error:
             raise ValueError(f"cannot load replay file {path!r}: {error}") from error
 
     @classmethod
-    def _from_arrays(cls, data, memory_fraction):
-        """Builds a buffer from the loaded arrays, checking that they fit together."""
-        if int(data["version"]) != _VERSION:
-            raise ValueError(f"version {int(data['version'])} is not the supported {_VERSION}")
-        buffer = cls(int(data["capacity"]), tuple(data["image_shape"]), int(data["action_dim"]),
-                     int(data["state_dim"]), memory_fraction)
-        size, pos = int(data["size"]), int(data["pos"])
+    def _from_archive(cls, archive, memory_fraction):
+        """Builds a buffer from an open save() archive, checking that its parts fit together."""
+        if "magic.npy" not in archive.namelist() or str(_read_small(archive, "magic")) != _MAGIC:
+            raise ValueError("not an ImageReplay file")
+        meta = {name: _read_small(archive, name) for name in _META_FIELDS}
+        if int(meta["version"]) != _VERSION:
+            raise ValueError(f"version {int(meta['version'])} is not the supported {_VERSION}")
+        buffer = cls(int(meta["capacity"]), tuple(meta["image_shape"]), int(meta["action_dim"]),
+                     int(meta["state_dim"]), memory_fraction)
+        size, pos = int(meta["size"]), int(meta["pos"])
         if not 0 <= size <= buffer.capacity or not 0 <= pos < buffer.capacity:
             raise ValueError(f"inconsistent pointers: size {size}, pos {pos}, capacity {buffer.capacity}")
         for name in _RING_FIELDS:
-            target = getattr(buffer, "_" + name)
-            if data[name].shape != (size,) + target.shape[1:] or data[name].dtype != target.dtype:
-                raise ValueError(f"array {name!r} has shape {data[name].shape} and dtype "
-                                 f"{data[name].dtype}, expected {(size,) + target.shape[1:]} {target.dtype}")
-            target[:size] = data[name]
-        buffer._pos, buffer._open, buffer._size = pos, bool(data["open"]), size
+            with archive.open(name + ".npy") as f:
+                _read_into(f, getattr(buffer, "_" + name)[:size], name)
+        buffer._pos, buffer._open, buffer._size = pos, bool(meta["open"]), size
         return buffer
+
+
+def _read_small(archive, name):
+    """Reads one small array (metadata) from a .npz archive."""
+    with archive.open(name + ".npy") as f:
+        return np.lib.format.read_array(f, allow_pickle=False)
+
+
+def _read_into(f, target, name):
+    """Reads one .npy member into the C-contiguous array target, checking shape and dtype.
+
+    Args:
+        f: the open archive member.
+        target: where the data goes (a prefix of a ring array).
+        name: the array's name, for error messages.
+    """
+    version = np.lib.format.read_magic(f)
+    shape, fortran_order, dtype = _HEADER_READERS[version](f)
+    if shape != target.shape or dtype != target.dtype or fortran_order:
+        raise ValueError(f"array {name!r} has shape {shape} and dtype {dtype}, "
+                         f"expected {target.shape} {target.dtype}")
+    view = memoryview(target.reshape(-1).view(np.uint8))
+    done = 0
+    while done < view.nbytes:
+        n = f.readinto(view[done:])
+        if not n:
+            raise ValueError(f"array {name!r} is truncated")
+        done += n
+    if f.read(1):
+        raise ValueError(f"array {name!r} has trailing data")

@@ -1,0 +1,61 @@
+"""Atomic files: training checkpoints and the small `policy.pt` a finished run exports.
+
+A file is written to `<path>.tmp`, flushed to disk and renamed over `<path>`, so a kill at any
+moment leaves either the previous file or the new one, never half of one.
+"""
+
+import dataclasses
+import os
+
+import torch
+
+from mjland.agent.config import Config
+
+CHECKPOINT_FORMAT = "mjland-checkpoint-1"
+POLICY_FORMAT = "mjland-policy-1"
+
+
+def atomic_torch_save(obj, path: str) -> None:
+    tmp = f"{path}.tmp"
+    with open(tmp, "wb") as f:
+        torch.save(obj, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _load(path: str, expected_format: str) -> dict:
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:
+        raise ValueError(f"{path}: not a readable {expected_format} file ({type(error).__name__}: {error})") from error
+    if not isinstance(obj, dict) or obj.get("format") != expected_format:
+        found = obj.get("format") if isinstance(obj, dict) else type(obj).__name__
+        raise ValueError(f"{path}: expected a {expected_format} file, found {found!r}")
+    return obj
+
+
+def load_checkpoint(path: str) -> dict:
+    """The checkpoint dict, or ValueError naming the file and what is wrong with it."""
+    return _load(path, CHECKPOINT_FORMAT)
+
+
+def save_policy(path: str, agent, task: str) -> None:
+    """Writes the actor and what is needed to rebuild it (a few hundred KB)."""
+    atomic_torch_save(dict(format=POLICY_FORMAT, task=task, config=dataclasses.asdict(agent.config),
+                           minimum=agent.minimum, maximum=agent.maximum,
+                           actor={k: v.cpu() for k, v in agent.actor.state_dict().items()}), path)
+
+
+def load_policy_file(path: str) -> dict:
+    """The policy dict with `config` as a `Config`, or ValueError naming the file and the mismatch."""
+    policy = _load(path, POLICY_FORMAT)
+    fields = {f.name for f in dataclasses.fields(Config)}
+    unknown = sorted(set(policy["config"]) - fields)
+    if unknown:
+        raise ValueError(f"{path}: policy config has fields this mjland does not know: {unknown}")
+    config = {k: tuple(v) if isinstance(v, list) else v for k, v in policy["config"].items()}
+    policy["config"] = dataclasses.replace(Config(), **config)
+    return policy

@@ -1,0 +1,73 @@
+"""All agent hyperparameters in one place, and the two presets.
+
+`paper`: DDPG as in the paper's Algorithm 1 (Lillicrap et al. 2015): separate image encoders for
+actor and critic, OU noise, tau 0.001, Adam 1e-4 / 1e-3, one update per env step.
+
+`fast`: the same deployed actor (image in, six commands out) trained with changes that make it
+cheaper and more reliable on a 2-core CPU:
+  * asymmetric actor-critic: the critic reads the privileged `state`, not the image (no conv in the
+    critic; the actor still sees only the image, so the policy stays end-to-end);
+  * twin critics with clipped target-policy smoothing and delayed actor updates (TD3);
+  * 3-step returns, tau 0.005, one update every 2 env steps;
+  * a smaller actor encoder (16-32-32 filters) on the image average-pooled to 64x64;
+  * warm start from autopilot demonstrations: they fill the replay first, the actor is
+    behaviour-cloned on them, and a behaviour-cloning term stays in the actor loss on demo samples.
+"""
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    # Networks.
+    conv_channels: tuple = (32, 32, 32)
+    downsample: int = 1                 # 2: average-pool the 128x128 image to 64x64 inside the actor
+    actor_hidden: tuple = (200, 200)
+    critic_hidden: tuple = (200, 200)
+    critic_input: str = "image"         # "image" (paper) or "state" (asymmetric actor-critic)
+    twin_critics: bool = False
+    # DDPG / TD3.
+    gamma: float = 0.99
+    tau: float = 0.001
+    lr_actor: float = 1e-4
+    lr_critic: float = 1e-3
+    batch_size: int = 64
+    n_step: int = 1
+    policy_delay: int = 1               # actor and target updates every k critic updates
+    target_noise: float = 0.0           # std of target-policy smoothing, normalised action units
+    target_noise_clip: float = 0.5
+    # Exploration: Ornstein-Uhlenbeck in normalised action units (see noise.py).
+    ou_theta: float = 0.15
+    ou_sigma: float = 0.2
+    ou_dt: float = 1.0
+    # Data.
+    replay_capacity: int = 100_000
+    learning_starts: int = 1_000        # env steps before the first update (uniform random actions)
+    update_every: int = 1               # env steps per update
+    # Demonstrations from the autopilot.
+    demo_episodes: int = 0
+    bc_pretrain_updates: int = 0
+    bc_weight: float = 0.0              # weight of the behaviour-cloning term on demo samples
+    # Image augmentation: random shift by up to this many pixels (0 = off).
+    augment_pad: int = 0
+
+
+PRESETS = {
+    "paper": Config(),
+    "fast": Config(
+        conv_channels=(16, 32, 32), downsample=2, actor_hidden=(256, 256), critic_hidden=(256, 256),
+        critic_input="state", twin_critics=True, tau=0.005, n_step=3, policy_delay=2,
+        target_noise=0.2, update_every=2, learning_starts=0, demo_episodes=30,
+        bc_pretrain_updates=1500, bc_weight=1.0),
+}
+
+
+def preset(name: str, **overrides) -> Config:
+    """The named preset with fields replaced by `overrides` (unknown names are errors)."""
+    if name not in PRESETS:
+        raise ValueError(f"Unknown agent preset {name!r}; valid: {', '.join(PRESETS)}")
+    fields = {f.name for f in dataclasses.fields(Config)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise ValueError(f"Unknown agent option(s) {unknown}; valid: {sorted(fields)}")
+    return dataclasses.replace(PRESETS[name], **overrides)

@@ -1,0 +1,182 @@
+"""The DDPG agent (the paper's Algorithm 1), with the TD3 and asymmetric-critic options of `fast`.
+
+Batches are dicts of numpy arrays as `ImageReplay.sample` returns them: `image`, `next_image`
+(uint8), `state`, `next_state`, `action`, `reward` (n-step sum) and `discount` (gamma^k, 0 after a
+terminal), so the TD target is reward + discount * Q'(next, mu'(next)): a terminal cuts the
+bootstrap, a time-limit truncation does not.
+"""
+
+import copy
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from mjland.agent.networks import Actor, ConvEncoder, ImageCritic, StateCritic
+from mjland.agent.noise import OrnsteinUhlenbeck
+
+IMAGE_SIZE = 128
+
+
+def soft_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:
+    """target <- tau * source + (1 - tau) * target, parameter by parameter."""
+    with torch.no_grad():
+        for t, s in zip(target.parameters(), source.parameters()):
+            t.mul_(1.0 - tau).add_(s, alpha=tau)
+
+
+def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
+    """Shifts each (B, H, W, C) image by up to `pad` pixels, edges replicated (DrQ)."""
+    b, h, w, _ = images.shape
+    padded = F.pad(images.permute(0, 3, 1, 2).float(), (pad, pad, pad, pad), mode="replicate")
+    dx, dy = (torch.randint(0, 2 * pad + 1, (2, b), generator=generator)).tolist()
+    crops = [padded[i, :, dy[i]:dy[i] + h, dx[i]:dx[i] + w] for i in range(b)]
+    return torch.stack(crops).permute(0, 2, 3, 1).to(images.dtype)
+
+
+def build_actor(config, minimum, maximum) -> Actor:
+    encoder = ConvEncoder(config.conv_channels, IMAGE_SIZE, config.downsample)
+    return Actor(encoder, config.actor_hidden, minimum, maximum)
+
+
+class DDPG:
+    """Actor, critic(s), their targets and optimisers, exploration noise and the update rule."""
+
+    def __init__(self, config, action_spec, state_dim: int, device="cpu", seed: int = 0):
+        """Args:
+          config: an `mjland.agent.config.Config`.
+          action_spec: the environment's BoundedArray action spec.
+          state_dim: size of the privileged `state` (used by a state critic).
+          device: torch device for the networks.
+          seed: seeds the network initialisation, the noise and the augmentation.
+        """
+        self.config, self.device = config, torch.device(device)
+        torch.manual_seed(seed)
+        self.minimum = np.asarray(action_spec.minimum, dtype=np.float32)
+        self.maximum = np.asarray(action_spec.maximum, dtype=np.float32)
+        action_dim = len(self.minimum)
+        self.actor = build_actor(config, self.minimum, self.maximum).to(self.device)
+        self.critics = torch.nn.ModuleList([self._critic(state_dim, action_dim)
+                                            for _ in range(2 if config.twin_critics else 1)]).to(self.device)
+        self.actor_target = copy.deepcopy(self.actor)
+        self.critic_targets = copy.deepcopy(self.critics)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.lr_actor)
+        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=config.lr_critic)
+        self.noise = OrnsteinUhlenbeck(action_dim, np.random.default_rng(seed), config.ou_theta,
+                                       config.ou_sigma, config.ou_dt)
+        self.generator = torch.Generator().manual_seed(seed)
+        self.updates = 0
+
+    def _critic(self, state_dim, action_dim):
+        if self.config.critic_input == "state":
+            return StateCritic(state_dim, self.config.critic_hidden, action_dim)
+        encoder = ConvEncoder(self.config.conv_channels, IMAGE_SIZE, self.config.downsample)
+        return ImageCritic(encoder, self.config.critic_hidden, action_dim)
+
+    # -- acting ------------------------------------------------------------------------
+    def act(self, image: np.ndarray, explore: bool) -> np.ndarray:
+        """Six commands for one (128, 128, 1) uint8 image; OU noise added when exploring."""
+        with torch.no_grad():
+            action = self.actor(torch.as_tensor(image[None], device=self.device))[0].cpu().numpy()
+        if explore:
+            action = action + self.noise() * (self.maximum - self.minimum) / 2
+        return np.clip(action, self.minimum, self.maximum)
+
+    # -- learning ----------------------------------------------------------------------
+    def _tensors(self, batch: dict) -> dict:
+        out = {k: torch.as_tensor(v, device=self.device) for k, v in batch.items()}
+        if self.config.augment_pad:
+            for key in ("image", "next_image"):
+                out[key] = random_shift(out[key], self.config.augment_pad, self.generator).to(self.device)
+        return out
+
+    def _critic_input(self, t: dict, next_: bool = False) -> torch.Tensor:
+        prefix = "next_" if next_ else ""
+        return t[prefix + ("state" if self.config.critic_input == "state" else "image")]
+
+    def td_target(self, t: dict) -> torch.Tensor:
+        """reward + discount * min_i Q'_i(next, mu'(next) + clipped noise)."""
+        with torch.no_grad():
+            next_action = self.actor_target(t["next_image"])
+            if self.config.target_noise:
+                scale = self.actor.scale
+                noise = (torch.randn(next_action.shape, generator=self.generator).to(self.device)
+                         * self.config.target_noise).clamp(-self.config.target_noise_clip,
+                                                           self.config.target_noise_clip)
+                next_action = torch.max(torch.min(next_action + noise * scale, self.actor.centre + scale),
+                                        self.actor.centre - scale)
+            next_input = self._critic_input(t, next_=True)
+            next_q = torch.stack([c(next_input, next_action) for c in self.critic_targets]).min(0).values
+            return t["reward"] + t["discount"] * next_q
+
+    def update(self, batch: dict, demos: dict = None) -> dict:
+        """One critic step (and, every policy_delay, one actor step and target update).
+
+        Args:
+          batch: a replay sample (see the module docstring).
+          demos: an optional sample of autopilot demonstrations, learned from like `batch`, whose
+            actions also pull the actor through the behaviour-cloning term.
+        Returns:
+          Metrics as floats: critic_loss, q_mean, target_mean and, when the actor stepped, actor_loss.
+        """
+        if demos is not None:
+            batch = {k: np.concatenate([batch[k], demos[k]]) for k in batch}
+        t = self._tensors(batch)
+        target = self.td_target(t)
+        critic_input = self._critic_input(t)
+        qs = [c(critic_input, t["action"]) for c in self.critics]
+        critic_loss = sum(F.mse_loss(q, target) for q in qs)
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_optimizer.step()
+        metrics = dict(critic_loss=critic_loss.item(), q_mean=qs[0].mean().item(), target_mean=target.mean().item())
+
+        self.updates += 1
+        if self.updates % self.config.policy_delay == 0:
+            action = self.actor(t["image"])
+            actor_loss = -self.critics[0](critic_input, action).mean()
+            if demos is not None and self.config.bc_weight:
+                n_demo = len(demos["action"])
+                actor_loss = actor_loss + self.config.bc_weight * self._bc_loss(action[-n_demo:], t["action"][-n_demo:])
+            self.actor_optimizer.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_optimizer.step()
+            soft_update(self.actor_target, self.actor, self.config.tau)
+            soft_update(self.critic_targets, self.critics, self.config.tau)
+            metrics["actor_loss"] = actor_loss.item()
+        return metrics
+
+    def _bc_loss(self, predicted: torch.Tensor, demonstrated: torch.Tensor) -> torch.Tensor:
+        """Mean squared error in normalised action units (each command scaled to [-1, 1])."""
+        return F.mse_loss(predicted / self.actor.scale, demonstrated / self.actor.scale)
+
+    def behaviour_cloning_update(self, demos: dict) -> float:
+        """One supervised actor step towards the demonstrated actions (warm start)."""
+        t = self._tensors(demos)
+        loss = self._bc_loss(self.actor(t["image"]), t["action"])
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_optimizer.step()
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        return loss.item()
+
+    # -- persistence -------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return dict(actor=self.actor.state_dict(), critics=self.critics.state_dict(),
+                    actor_target=self.actor_target.state_dict(), critic_targets=self.critic_targets.state_dict(),
+                    actor_optimizer=self.actor_optimizer.state_dict(),
+                    critic_optimizer=self.critic_optimizer.state_dict(),
+                    noise_state=self.noise.state.copy(), noise_rng=self.noise.rng.bit_generator.state,
+                    generator=self.generator.get_state(), updates=self.updates)
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critics.load_state_dict(state["critics"])
+        self.actor_target.load_state_dict(state["actor_target"])
+        self.critic_targets.load_state_dict(state["critic_targets"])
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        self.noise.state = np.array(state["noise_state"])
+        self.noise.rng.bit_generator.state = state["noise_rng"]
+        self.generator.set_state(state["generator"])
+        self.updates = int(state["updates"])

@@ -1,0 +1,29 @@
+"""A trained actor behind the common policy call: `policy(timestep) -> action`."""
+
+import numpy as np
+import torch
+
+from mjland.agent.checkpoint import load_policy_file
+from mjland.agent.ddpg import build_actor
+
+
+class ActorPolicy:
+    """The image-only actor of a `policy.pt`, noise-free."""
+
+    def __init__(self, path: str, env):
+        policy = load_policy_file(path)
+        spec = env.action_spec()
+        if not (np.allclose(spec.minimum, policy["minimum"]) and np.allclose(spec.maximum, policy["maximum"])):
+            raise ValueError(f"{path}: action bounds {policy['minimum']}..{policy['maximum']} do not match the "
+                             f"environment's {spec.minimum}..{spec.maximum}")
+        self.task = policy["task"]
+        self.actor = build_actor(policy["config"], policy["minimum"], policy["maximum"])
+        try:
+            self.actor.load_state_dict(policy["actor"])
+        except RuntimeError as error:
+            raise ValueError(f"{path}: actor weights do not match its config: {error}") from error
+        self.actor.eval()
+
+    def __call__(self, timestep) -> np.ndarray:
+        with torch.no_grad():
+            return self.actor(torch.as_tensor(timestep.observation["image"][None]))[0].numpy()

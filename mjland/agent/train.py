@@ -1,0 +1,373 @@
+"""The training loop: `python train.py --task land_case1 [--agent fast|paper] [--steps N] ...`.
+
+A run directory (`--logdir`, default runs/<task>-<agent>-seed<seed>) holds:
+  flags.json        every flag, the resolved agent config, library versions and the machine;
+  metrics.csv       step, updates, wall_s, name, value (the same scalars as TensorBoard);
+  events.*          TensorBoard scalars;
+  checkpoint.pt     agent, optimisers, noise, RNG states and counters, written atomically at
+                    episode ends every --checkpoint_every env steps; replay.npz / demos.npz beside it;
+  policy.pt         the actor when the run ends (`mjland.load_policy(path, env)`).
+`--resume` continues from checkpoint.pt with the same flags (except --steps, which may grow).
+"""
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import platform
+import sys
+import time
+from importlib import metadata
+
+import numpy as np
+import torch
+from absl import flags
+
+import mjland
+from mjland.agent import checkpoint as ckpt
+from mjland.agent.config import PRESETS, Config, preset
+from mjland.agent.ddpg import DDPG
+from mjland.agent.replay import ImageReplay
+from mjland.autopilot import Autopilot
+from mjland.tasks import STATE_SIZE
+
+RESUMABLE_CHANGES = {"steps", "device"}   # settings a resumed run may change
+
+
+def define_flags(flag_values=flags.FLAGS):
+    """Defines the command-line flags (once, in the script that runs `main`)."""
+    define = dict(flag_values=flag_values)
+    flags.DEFINE_string("task", "land_case1", f"Task: one of {', '.join(mjland.TASKS)}.", **define)
+    flags.DEFINE_string("agent", "fast", f"Agent preset: one of {', '.join(PRESETS)}.", **define)
+    flags.DEFINE_integer("steps", 30_000, "Environment steps to train for (whole episodes: the last may "
+                         "run past it).", lower_bound=1, **define)
+    flags.DEFINE_integer("seed", 0, "Seed of everything: networks, noise, replay sampling, env draws.", **define)
+    flags.DEFINE_string("device", "auto", "auto (CUDA when present), cpu or cuda.", **define)
+    flags.DEFINE_string("logdir", None, "Run directory (default runs/<task>-<agent>-seed<seed>).", **define)
+    flags.DEFINE_bool("resume", False, "Continue the run in --logdir from its last checkpoint.", **define)
+    flags.DEFINE_integer("eval_every", 5_000, "Env steps between noise-free evaluations.", lower_bound=1, **define)
+    flags.DEFINE_integer("eval_episodes", 5, "Episodes per evaluation.", lower_bound=1, **define)
+    flags.DEFINE_integer("checkpoint_every", 5_000, "Env steps between checkpoints.", lower_bound=1, **define)
+    flags.DEFINE_string("turbulence", None, "Train under turbulence: light, moderate or severe.", **define)
+    for field in dataclasses.fields(Config):   # every agent option is a flag overriding the preset
+        flags.DEFINE_string(field.name, None, f"Agent option (default from the preset): {field.type}.", **define)
+
+
+def agent_overrides(values) -> dict:
+    """The agent options given on the command line, parsed to the Config field types."""
+    overrides = {}
+    for field in dataclasses.fields(Config):
+        text = values[field.name].value
+        if text is None:
+            continue
+        default = getattr(Config(), field.name)
+        try:
+            if isinstance(default, bool):
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError("expected true or false")
+                overrides[field.name] = text.lower() in ("true", "1")
+            elif isinstance(default, tuple):
+                overrides[field.name] = tuple(int(x) for x in text.split(","))
+            else:
+                overrides[field.name] = type(default)(text)
+        except ValueError as error:
+            raise ValueError(f"--{field.name}={text!r}: {error}") from error
+    return overrides
+
+
+def versions() -> dict:
+    names = ("mjland", "torch", "mujoco", "dm-control", "numpy")
+    return dict({n: metadata.version(n) for n in names}, python=platform.python_version(),
+                machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs")
+
+
+class Logger:
+    """Scalars to metrics.csv and TensorBoard."""
+
+    def __init__(self, logdir: str):
+        from torch.utils.tensorboard import SummaryWriter
+        path = os.path.join(logdir, "metrics.csv")
+        new = not os.path.exists(path)
+        self._file = open(path, "a", newline="")
+        self._csv = csv.writer(self._file)
+        if new:
+            self._csv.writerow(["step", "updates", "wall_s", "name", "value"])
+        self._tb = SummaryWriter(logdir)
+
+    def log(self, step: int, updates: int, wall: float, scalars: dict) -> None:
+        for name, value in scalars.items():
+            if value is None:
+                continue
+            self._csv.writerow([step, updates, f"{wall:.2f}", name, f"{float(value):.6g}"])
+            self._tb.add_scalar(name, float(value), step)
+        self._file.flush()
+
+    def close(self):
+        self._file.close()
+        self._tb.close()
+
+
+def evaluate(env, agent, episodes: int) -> dict:
+    """Noise-free episodes: mean return and outcome metrics."""
+    outcomes, returns = [], []
+    for _ in range(episodes):
+        timestep, total = env.reset(), 0.0
+        while not timestep.last():
+            timestep = env.step(agent.act(timestep.observation["image"], explore=False))
+            total += timestep.reward
+        outcomes.append(env.task.outcome)
+        returns.append(total)
+
+    def mean(key):
+        values = [o[key] for o in outcomes if o[key] is not None]
+        return float(np.mean(values)) if values else None
+    return {"eval/return": np.mean(returns), "eval/success_rate": np.mean([o["landed"] for o in outcomes]),
+            "eval/final_height": mean("final_height"), "eval/lateral_error": mean("lateral_error"),
+            "eval/heading_error_deg": mean("heading_error_deg"), "eval/sink_rate": mean("sink_rate"),
+            "eval/touchdown_x": mean("touchdown_x")}
+
+
+def collect_demonstrations(env, agent, demos: ImageReplay, episodes: int) -> None:
+    """Autopilot episodes with the agent's exploration noise on the executed commands (for state
+    diversity from a fixed start); the executed commands are stored."""
+    pilot = Autopilot(env)
+    for _ in range(episodes):
+        timestep = env.reset()
+        agent.noise.reset()
+        demos.add_first(timestep.observation["image"], timestep.observation["state"])
+        while not timestep.last():
+            action = pilot(timestep) + agent.noise() * (agent.maximum - agent.minimum) / 2
+            action = np.clip(action, agent.minimum, agent.maximum)
+            timestep = env.step(action)
+            demos.add(action, timestep.reward, timestep.discount, timestep.observation["image"],
+                      timestep.observation["state"])
+
+
+class TrainingDiverged(RuntimeError):
+    pass
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSettings:
+    """What a run does besides the agent's hyperparameters (the non-agent flags)."""
+    task: str = "land_case1"
+    agent: str = "fast"
+    steps: int = 30_000
+    seed: int = 0
+    device: str = "auto"
+    eval_every: int = 5_000
+    eval_episodes: int = 5
+    checkpoint_every: int = 5_000
+    turbulence: str = None
+
+
+class Trainer:
+    """Owns the environment, agent, replay and counters of one run."""
+
+    def __init__(self, settings: RunSettings, config: Config, logdir: str, resume: bool):
+        values = self.values = settings
+        self.config, self.logdir = config, logdir
+        device = values.device
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        self.env = mjland.load(values.task, state=True, seed=values.seed, turbulence=values.turbulence)
+        self.eval_env = mjland.load(values.task, state=True, seed=values.seed + 10_000, turbulence=values.turbulence)
+        self.agent = DDPG(self.config, self.env.action_spec(), STATE_SIZE, device=device, seed=values.seed)
+        self.rng = np.random.default_rng(values.seed)
+        self.step = self.episodes = 0
+        self.wall_offset = 0.0
+        self.next_eval, self.next_checkpoint = settings.eval_every, settings.checkpoint_every
+        self.replay_file = None
+        self.recent = []   # (return, landed) of recent training episodes
+        if resume:
+            self._restore()
+        else:
+            self.replay = ImageReplay(self.config.replay_capacity, state_dim=STATE_SIZE)
+            self.demos = ImageReplay(max(1, self.config.demo_episodes * 600), state_dim=STATE_SIZE) \
+                if self.config.demo_episodes else None
+
+    # -- persistence -------------------------------------------------------------------
+    def _paths(self):
+        return (os.path.join(self.logdir, "checkpoint.pt"), os.path.join(self.logdir, "replay.npz"),
+                os.path.join(self.logdir, "demos.npz"))
+
+    def save(self, wall: float) -> None:
+        path, replay_path, demos_path = self._paths()
+        # Replay files first: a kill before the checkpoint leaves the old pair consistent
+        # (replay-<step> names keep the old one until the new checkpoint points elsewhere).
+        replay_file = f"{replay_path[:-4]}-{self.step}.npz"
+        self.replay.save(replay_file)
+        if self.demos is not None and not os.path.exists(demos_path):
+            self.demos.save(demos_path)
+        old, self.replay_file = self.replay_file, os.path.basename(replay_file)
+        ckpt.atomic_torch_save(dict(
+            format=ckpt.CHECKPOINT_FORMAT, agent=self.agent.state_dict(), step=self.step, episodes=self.episodes,
+            wall=wall, recent=self.recent, rng=self.rng.bit_generator.state, torch_rng=torch.get_rng_state(),
+            env_rng=self.env.task.rng_state(), eval_rng=self.eval_env.task.rng_state(),
+            next_eval=self.next_eval, next_checkpoint=self.next_checkpoint,
+            replay_file=self.replay_file, config=dataclasses.asdict(self.config)), path)
+        if old and old != self.replay_file:
+            os.remove(os.path.join(self.logdir, old))
+
+    def _restore(self) -> None:
+        path, _, demos_path = self._paths()
+        state = ckpt.load_checkpoint(path)
+        if state["config"] != dataclasses.asdict(self.config):
+            raise ValueError(f"{path}: saved agent config differs from this run's: "
+                             f"{_differences(state['config'], dataclasses.asdict(self.config))}")
+        try:
+            self.agent.load_state_dict(state["agent"])
+        except (KeyError, RuntimeError) as error:
+            raise ValueError(f"{path}: agent state does not match the agent: {error}") from error
+        self.replay_file = state["replay_file"]
+        self.replay = ImageReplay.load(os.path.join(self.logdir, self.replay_file))
+        self.next_eval, self.next_checkpoint = state["next_eval"], state["next_checkpoint"]
+        self.demos = ImageReplay.load(demos_path) if self.config.demo_episodes else None
+        self.step, self.episodes, self.wall_offset = state["step"], state["episodes"], state["wall"]
+        self.recent = state["recent"]
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        self.env.task.set_rng_state(state["env_rng"])
+        self.eval_env.task.set_rng_state(state["eval_rng"])
+
+    # -- the loop --------------------------------------------------------------------------
+    def warm_start(self, logger) -> None:
+        """Demonstrations into their own replay, then behaviour cloning of the actor."""
+        if not self.config.demo_episodes or len(self.demos):
+            return
+        collect_demonstrations(self.env, self.agent, self.demos, self.config.demo_episodes)
+        for i in range(self.config.bc_pretrain_updates):
+            loss = self.agent.behaviour_cloning_update(self.demos.sample(self.config.batch_size, self.rng))
+            if i % 100 == 0:
+                logger.log(0, 0, 0.0, {"losses/behaviour_cloning": loss})
+
+    def run(self, total_steps: int, logger, progress) -> None:
+        config, agent = self.config, self.agent
+        start = time.time() - self.wall_offset
+        demo_batch = config.batch_size // 4 if self.demos is not None else 0
+        while self.step < total_steps:
+            timestep, episode_return = self.env.reset(), 0.0
+            agent.noise.reset()
+            self.replay.add_first(timestep.observation["image"], timestep.observation["state"])
+            while not timestep.last():
+                if self.step < config.learning_starts:
+                    action = self.rng.uniform(agent.minimum, agent.maximum).astype(np.float32)
+                else:
+                    action = agent.act(timestep.observation["image"], explore=True)
+                timestep = self.env.step(action)
+                episode_return += timestep.reward
+                self.step += 1
+                self.replay.add(action, timestep.reward, timestep.discount, timestep.observation["image"],
+                                timestep.observation["state"])
+                if self.step >= config.learning_starts and self.step % config.update_every == 0 and len(self.replay):
+                    self._update(logger, start, demo_batch)
+            self.episodes += 1
+            outcome = self.env.task.outcome
+            self.recent = (self.recent + [(episode_return, outcome["landed"])])[-20:]
+            wall = time.time() - start
+            logger.log(self.step, agent.updates, wall, {
+                "train/return": episode_return, "train/landed": float(outcome["landed"]),
+                "train/success_rate_20": np.mean([landed for _, landed in self.recent]),
+                "train/episode_steps": outcome["steps"], "train/final_height": outcome["final_height"],
+                "train/lateral_error": outcome["lateral_error"], "train/noise_std": agent.noise.stationary_std,
+                "train/env_steps_per_s": self.step / max(wall, 1e-9), "train/updates_per_s": agent.updates / max(wall, 1e-9),
+                "replay/size": len(self.replay)})
+            progress(self.step, total_steps, wall, agent.updates, self.recent)
+            if self.step >= self.next_eval or self.step >= total_steps:
+                logger.log(self.step, agent.updates, wall, evaluate(self.eval_env, agent, self.values.eval_episodes))
+                self.next_eval = (self.step // self.values.eval_every + 1) * self.values.eval_every
+            if self.step >= self.next_checkpoint:
+                self.next_checkpoint = (self.step // self.values.checkpoint_every + 1) * self.values.checkpoint_every
+                self.save(wall)
+        self.save(time.time() - start)
+
+    def _update(self, logger, start, demo_batch) -> None:
+        config = self.config
+        batch = self.replay.sample(config.batch_size - demo_batch, self.rng, config.n_step, config.gamma)
+        demos = (self.demos.sample(demo_batch, self.rng, config.n_step, config.gamma)
+                 if demo_batch else None)
+        metrics = self.agent.update(batch, demos)
+        if not all(math.isfinite(v) for v in metrics.values()):
+            raise TrainingDiverged(f"non-finite loss at env step {self.step}, update {self.agent.updates}: "
+                                   f"{metrics}; the last good checkpoint in {self.logdir} is intact")
+        if self.agent.updates % 100 == 0:
+            logger.log(self.step, self.agent.updates, time.time() - start,
+                       {f"losses/{k}" if "loss" in k else f"q/{k}": v for k, v in metrics.items()})
+
+
+def _differences(saved: dict, current: dict) -> str:
+    keys = sorted(set(saved) | set(current))
+    return ", ".join(f"{k}: saved {saved.get(k)!r}, now {current.get(k)!r}"
+                     for k in keys if saved.get(k) != current.get(k))
+
+
+def progress_line(step, total, wall, updates, recent):
+    """A one-line progress bar on stderr."""
+    width = 24
+    done = int(width * step / total)
+    returns = [r for r, _ in recent]
+    text = (f"\r[{'#' * done}{'.' * (width - done)}] {step}/{total} steps  {step / max(wall, 1e-9):5.1f} steps/s  "
+            f"{updates / max(wall, 1e-9):5.1f} updates/s  return {np.mean(returns) if returns else 0:7.1f}  "
+            f"success {np.mean([landed for _, landed in recent]) if recent else 0:4.0%}")
+    sys.stderr.write(text + ("\n" if step >= total or not sys.stderr.isatty() else ""))
+    sys.stderr.flush()
+
+
+def prepare_logdir(logdir: str, settings: RunSettings, config: Config, resume: bool) -> None:
+    """Creates the run directory, or checks that a resumed one was started with the same settings."""
+    flags_path = os.path.join(logdir, "flags.json")
+    if resume:
+        if not os.path.exists(flags_path):
+            raise ValueError(f"--resume: {logdir} holds no run (no flags.json)")
+        saved = json.load(open(flags_path))
+        now = dict(dataclasses.asdict(settings), **{f"agent.{k}": v for k, v in _jsonable(config).items()})
+        before = dict(saved["settings"], **{f"agent.{k}": v for k, v in saved["config"].items()})
+        changed = {k for k in set(now) | set(before) if now.get(k) != before.get(k)} - RESUMABLE_CHANGES
+        if changed:
+            raise ValueError(f"--resume: flags differ from the run in {logdir}: "
+                             + _differences({k: before.get(k) for k in changed}, {k: now.get(k) for k in changed}))
+    elif os.path.exists(os.path.join(logdir, "checkpoint.pt")):
+        raise ValueError(f"{logdir} already holds a run: pass --resume to continue it or choose another --logdir")
+    os.makedirs(logdir, exist_ok=True)
+    if not resume:
+        json.dump(dict(settings=dataclasses.asdict(settings), config=_jsonable(config), versions=versions(),
+                       replay_bytes_per_transition=ImageReplay.required_bytes(1, state_dim=STATE_SIZE)),
+                  open(flags_path, "w"), indent=2)
+
+
+def _jsonable(config: Config) -> dict:
+    return json.loads(json.dumps(dataclasses.asdict(config)))   # tuples -> lists, as flags.json holds them
+
+
+def train(settings: RunSettings, config: Config, logdir: str, resume: bool = False, progress=progress_line):
+    """Runs (or resumes) training in `logdir`; returns the Trainer. Raises TrainingDiverged on a NaN loss."""
+    if settings.task not in mjland.TASKS:
+        raise ValueError(f"Unknown task {settings.task!r}; valid tasks: {', '.join(mjland.TASKS)}")
+    prepare_logdir(logdir, settings, config, resume)
+    torch.manual_seed(settings.seed)
+    trainer = Trainer(settings, config, logdir, resume)
+    logger = Logger(logdir)
+    try:
+        trainer.warm_start(logger)
+        trainer.run(settings.steps, logger, progress)
+    finally:
+        logger.close()
+    ckpt.save_policy(os.path.join(logdir, "policy.pt"), trainer.agent, settings.task)
+    return trainer
+
+
+def main(argv):
+    if len(argv) > 1:
+        raise ValueError(f"unexpected arguments: {argv[1:]}")
+    values = flags.FLAGS
+    settings = RunSettings(**{f.name: values[f.name].value for f in dataclasses.fields(RunSettings)})
+    config = preset(values.agent, **agent_overrides(values))
+    logdir = values.logdir or os.path.join("runs", f"{settings.task}-{settings.agent}-seed{settings.seed}")
+    try:
+        train(settings, config, logdir, values.resume)
+    except TrainingDiverged as error:
+        sys.stderr.write(f"\nTraining stopped: {error}\n")
+        return 1
+    print(f"wrote {os.path.join(logdir, 'policy.pt')}")
+    return 0

@@ -1,0 +1,212 @@
+"""The DDPG agent: noise, targets, networks, checkpoints, resume, and that it learns."""
+
+import dataclasses
+import os
+
+import numpy as np
+import pytest
+import torch
+from dm_env import specs
+
+import mjland
+from mjland.agent import checkpoint as ckpt
+from mjland.agent import train
+from mjland.agent.config import Config, preset
+from mjland.agent.ddpg import DDPG, soft_update
+from mjland.agent.networks import Actor, ConvEncoder, ImageCritic
+from mjland.agent.noise import OrnsteinUhlenbeck
+
+SPEC = specs.BoundedArray((6,), np.float64, [-0.35] * 5 + [0.0], [0.35] * 5 + [1.0])
+TINY = dict(conv_channels=(4, 4, 4), downsample=2, actor_hidden=(32,), critic_hidden=(32,), batch_size=16,
+            replay_capacity=2_000)
+
+
+def _batch(rng, size=8, discount=0.99):
+    return dict(image=rng.integers(0, 256, (size, 128, 128, 1), dtype=np.uint8),
+                next_image=rng.integers(0, 256, (size, 128, 128, 1), dtype=np.uint8),
+                state=rng.standard_normal((size, 21)).astype(np.float32),
+                next_state=rng.standard_normal((size, 21)).astype(np.float32),
+                action=rng.uniform(-0.3, 0.3, (size, 6)).astype(np.float32),
+                reward=rng.standard_normal(size).astype(np.float32),
+                discount=np.full(size, discount, np.float32))
+
+
+def test_ou_noise_statistics():
+    """Stationary std sigma / sqrt(2 theta - theta^2 dt) and lag-one correlation 1 - theta dt."""
+    noise = OrnsteinUhlenbeck(2, np.random.default_rng(0), theta=0.15, sigma=0.2, dt=1.0)
+    samples = np.array([noise() for _ in range(100_000)])[1_000:]
+    expected_std = 0.2 / np.sqrt(2 * 0.15 - 0.15 ** 2)
+    assert samples.std(axis=0) == pytest.approx([expected_std] * 2, rel=0.05)
+    assert noise.stationary_std == pytest.approx(expected_std)
+    lag_one = np.corrcoef(samples[:-1, 0], samples[1:, 0])[0, 1]
+    assert lag_one == pytest.approx(0.85, abs=0.01)
+    noise.reset()
+    assert np.all(noise.state == 0)
+
+
+def test_soft_update_arithmetic():
+    source, target = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    expected = [0.01 * s.detach() + 0.99 * t.detach() for s, t in zip(source.parameters(), target.parameters())]
+    soft_update(target, source, 0.01)
+    for got, want in zip(target.parameters(), expected):
+        torch.testing.assert_close(got.detach(), want)
+
+
+def test_network_shapes_and_action_bounds():
+    encoder = ConvEncoder((32, 32, 32))
+    assert encoder.out_features == 32 * 2 * 2          # 128 -> 64 -> 32 -> 16 -> 8 -> 4 -> 2
+    actor = Actor(encoder, (200, 200), SPEC.minimum, SPEC.maximum)
+    critic = ImageCritic(ConvEncoder((32, 32, 32)), (200, 200), 6)
+    images = torch.randint(0, 256, (5, 128, 128, 1), dtype=torch.uint8)
+    with torch.no_grad():
+        for layer in actor.head:                       # saturate the tanh both ways
+            if isinstance(layer, torch.nn.Linear):
+                layer.bias.fill_(50.0)
+        high = actor(images)
+        for layer in actor.head:
+            if isinstance(layer, torch.nn.Linear):
+                layer.bias.fill_(-50.0)
+                layer.weight.abs_()
+        low = actor(images)
+    assert high.shape == (5, 6) and critic(images, high).shape == (5,)
+    assert torch.all(high <= torch.tensor(SPEC.maximum, dtype=torch.float32) + 1e-6)
+    assert torch.all(low >= torch.tensor(SPEC.minimum, dtype=torch.float32) - 1e-6)
+    torch.testing.assert_close(high, torch.tensor(np.array([SPEC.maximum] * 5), dtype=torch.float32))
+    torch.testing.assert_close(low, torch.tensor(np.array([SPEC.minimum] * 5), dtype=torch.float32))
+
+
+@pytest.mark.parametrize("name", ["paper", "fast"])
+def test_terminal_cuts_the_bootstrap_and_truncation_keeps_it(name):
+    agent = DDPG(preset(name, **TINY), SPEC, 21)
+    rng = np.random.default_rng(0)
+    batch = _batch(rng)
+    batch["discount"] = np.array([0, 0, 0, 0, 0.99, 0.99, 0.99 ** 3, 0.99], np.float32)
+    t = agent._tensors(batch)
+    target = agent.td_target(t).numpy()
+    np.testing.assert_allclose(target[:4], batch["reward"][:4])            # terminal: reward only
+    with torch.no_grad():                                                 # others: r + discount * Q'
+        next_q = agent.critic_targets[0](agent._critic_input(t, next_=True), agent.actor_target(t["next_image"]))
+    if agent.config.target_noise == 0:
+        np.testing.assert_allclose(target[4:], batch["reward"][4:] + batch["discount"][4:] * next_q.numpy()[4:],
+                                   rtol=1e-5)
+    assert np.all(np.abs(target[4:] - batch["reward"][4:]) > 0)
+
+
+def test_updates_change_the_networks_and_report_finite_metrics():
+    agent = DDPG(preset("fast", **TINY), SPEC, 21)
+    before = [p.clone() for p in agent.actor.parameters()]
+    rng = np.random.default_rng(1)
+    for _ in range(2):
+        metrics = agent.update(_batch(rng), demos=_batch(rng, 4))
+    assert all(np.isfinite(v) for v in metrics.values()) and "actor_loss" in metrics
+    assert any(not torch.equal(a, b) for a, b in zip(before, agent.actor.parameters()))
+
+
+def _bar_image(columns):
+    """A dark image with one bright 8-pixel-wide vertical bar at each given column."""
+    images = np.full((len(columns), 128, 128, 1), 30, np.uint8)
+    for i, column in enumerate(columns):
+        images[i, :, column:column + 8] = 230
+    return images
+
+
+def _bar_return(agent, columns):
+    """Mean reward of the noise-free actor on the one-step bar task."""
+    actions = np.array([agent.act(image, explore=False) for image in _bar_image(columns)])
+    targets = (columns / 120.0) * 0.7 - 0.35
+    return float(np.mean(-((actions[:, 0] - targets) ** 2) / 0.35 ** 2))
+
+
+def test_ddpg_learns_a_one_step_image_task():
+    """The first command must follow a bar's position in the image (reward -(a - a*)^2). The critic
+    reads the privileged target (the asymmetric critic of `fast`), the actor only the image, so the
+    actor learns through the deterministic policy gradient alone: the trained actor beats the
+    untrained one clearly, and with the gradient's sign flipped it ends worse (checked by hand)."""
+    config = preset("paper", **dict(TINY, critic_input="state", critic_hidden=(64, 64), lr_actor=1e-3,
+                                    tau=0.05, batch_size=32))
+    agent = DDPG(config, SPEC, 21, seed=0)
+    rng = np.random.default_rng(0)
+    held_out = rng.integers(0, 121, 64)
+    untrained = _bar_return(agent, held_out)
+    for _ in range(300):
+        columns = rng.integers(0, 121, 32)
+        actions = rng.uniform(SPEC.minimum, SPEC.maximum, (32, 6)).astype(np.float32)
+        targets = (columns / 120.0) * 0.7 - 0.35
+        state = np.zeros((32, 21), np.float32)
+        state[:, 0] = targets / 0.35
+        batch = dict(image=_bar_image(columns), next_image=_bar_image(columns), state=state, next_state=state,
+                     action=actions, reward=(-((actions[:, 0] - targets) ** 2) / 0.35 ** 2).astype(np.float32),
+                     discount=np.zeros(32, np.float32))   # one-step episodes: every transition is terminal
+        agent.update(batch)
+    trained = _bar_return(agent, held_out)
+    assert trained > untrained + 0.2
+    assert trained > -0.1
+
+
+def _settings(**overrides):
+    return train.RunSettings(**dict(dict(task="land_case1", steps=120, eval_every=60, eval_episodes=1,
+                                         checkpoint_every=60), **overrides))
+
+
+def _config():
+    return preset("fast", **dict(TINY, demo_episodes=1, bc_pretrain_updates=3))
+
+
+def _quiet(*args):
+    pass
+
+
+def test_resumed_run_matches_an_uninterrupted_one(tmp_path):
+    whole = train.train(_settings(steps=160), _config(), str(tmp_path / "whole"), progress=_quiet)
+    train.train(_settings(steps=60), _config(), str(tmp_path / "split"), progress=_quiet)
+    resumed = train.train(_settings(steps=160), _config(), str(tmp_path / "split"), resume=True, progress=_quiet)
+    assert resumed.step == whole.step and resumed.agent.updates == whole.agent.updates
+    for a, b in zip(whole.agent.actor.parameters(), resumed.agent.actor.parameters()):
+        assert torch.equal(a, b)
+    policy = ckpt.load_policy_file(str(tmp_path / "split" / "policy.pt"))
+    assert policy["config"] == _config()
+    env = mjland.load("land_case1")
+    action = mjland.load_policy(str(tmp_path / "split" / "policy.pt"), env)(env.reset())
+    assert action.shape == (6,) and np.all(action >= SPEC.minimum) and np.all(action <= SPEC.maximum)
+
+
+def test_bad_runs_are_refused_with_the_reason(tmp_path):
+    logdir = str(tmp_path / "run")
+    train.train(_settings(steps=30), _config(), logdir, progress=_quiet)
+    with pytest.raises(ValueError, match="already holds a run"):
+        train.train(_settings(steps=30), _config(), logdir, progress=_quiet)
+    with pytest.raises(ValueError, match="seed: saved 0, now 1"):
+        train.train(_settings(steps=60, seed=1), _config(), logdir, resume=True, progress=_quiet)
+    with pytest.raises(ValueError, match="land_case1, land_case2"):
+        train.train(_settings(task="land_moon"), _config(), str(tmp_path / "other"), progress=_quiet)
+    with pytest.raises(ValueError, match="paper, fast"):
+        preset("slow")
+    with pytest.raises(ValueError, match="n_steps"):
+        preset("fast", n_steps=3)
+    corrupt = tmp_path / "run" / "checkpoint.pt"
+    corrupt.write_bytes(corrupt.read_bytes()[:1000])
+    with pytest.raises(ValueError, match="checkpoint.pt"):
+        train.train(_settings(steps=60), _config(), logdir, resume=True, progress=_quiet)
+    env = mjland.load("land_case1")
+    with pytest.raises(ValueError, match="mjland-policy"):
+        mjland.load_policy(str(corrupt), env)
+
+
+def test_nan_loss_stops_training_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
+    logdir = str(tmp_path / "run")
+    train.train(_settings(steps=60), _config(), logdir, progress=_quiet)
+    saved = open(os.path.join(logdir, "checkpoint.pt"), "rb").read()
+    monkeypatch.setattr(DDPG, "update", lambda self, batch, demos=None: {"critic_loss": float("nan")})
+    with pytest.raises(train.TrainingDiverged, match="last good checkpoint"):
+        train.train(_settings(steps=200), _config(), logdir, resume=True, progress=_quiet)
+    assert open(os.path.join(logdir, "checkpoint.pt"), "rb").read() == saved
+    assert ckpt.load_checkpoint(os.path.join(logdir, "checkpoint.pt"))["step"] >= 60
+
+
+def test_every_config_field_is_a_flag():
+    from absl import flags
+    values = flags.FlagValues()
+    train.define_flags(values)
+    names = set(values)
+    assert {f.name for f in dataclasses.fields(Config)} <= names
+    assert {"task", "agent", "steps", "seed", "device", "logdir", "resume"} <= names
