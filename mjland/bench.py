@@ -1,6 +1,8 @@
-"""Throughput benchmarks: how fast the mjland environment steps, against a bare MuJoCo floor.
+"""Throughput benchmarks: environment steps/s against a bare MuJoCo floor, and training speed.
 
     python -m mjland.bench env [--seconds 1.5] [--rounds 5] [--json FILE]
+    python -m mjland.bench train [--batch_sizes 32,64,128] [--seconds 2] [--rounds 3]
+                                 [--devices auto|cpu|cuda|cpu,cuda] [--json FILE]
 
 `env` measures, on land_case1 flown with a fixed level-trim action
 (`mjland.sim.aero.level_trim(10.0)`: elevator and throttle, other surfaces 0;
@@ -24,6 +26,29 @@ steps/s over rounds with the min-max range, the median's ms/step, and the ratio 
 ms/step to the floor's. A direct image env near 1x the floor spends its time in MuJoCo
 and the renderer; the paper pipeline's ratio is the price of rendering 640x480.
 Absolute numbers depend on the CPU and the GL backend (printed); compare ratios within one run.
+
+`train` measures, per device (auto: cpu, and cuda when torch sees a GPU), the agent presets
+`paper` and `fast` of `mjland.agent.config`, interleaved in the same way (every preset x batch
+size and both collection loops once per round):
+
+  updates/s               `DDPG.update` on batches sampled as `Trainer._update` samples them, the
+                          sampling included in the time: `paper` draws the whole batch from the
+                          replay; `fast` draws batch - batch//4 from it and batch//4 from a second,
+                          demonstration replay (n-step returns as the preset sets them). Both replays
+                          hold frames rendered by land_case1 (state=True) flown with uniform random
+                          actions (the main replay 3000 transitions in a ring of the preset's
+                          capacity, the demo replay 1000), not autopilot demonstrations.
+  collect env steps/s     the training loop's collection step: `agent.act(image, explore=True)`,
+                          `env.step`, `replay.add` on land_case1 with state=True; an episode that
+                          ends is reset (OU noise reset, `add_first`) and the reset counts in the time.
+
+From these it prints the fast / paper ratio of updates/s at each batch size, the goal check at
+batch 64 (fast >= 20 updates/s and >= 5x paper; PASS/FAIL is printed, the exit status stays 0),
+the predicted end-to-end training speed 1 / (t_collect + t_update / update_every) in env steps/s
+at each preset's default batch size (derived from the two measurements, not measured; it leaves
+out evaluation, checkpoints, logging and `fast`'s demonstration collection and behaviour-cloning
+warm start), and the replay's bytes per transition. torch's thread count is left at its default
+and printed.
 """
 
 import argparse
@@ -216,32 +241,47 @@ CONFIGS = (
 
 # -- measurement and report -------------------------------------------------------------
 
-def measure(configs, seconds: float, rounds: int, warmup: float = 0.2) -> dict:
-    """Interleaved rounds over `configs`; returns {name: dict(samples, resets)} with steps/s samples."""
-    state = initial_state()
-    runners = {}
-    for name, make in configs:
-        step, close = make(state)
-        timed_loop(step, warmup)            # first frames, lazy renderers, caches
-        runners[name] = (step, close)
+def interleave(runners: dict, seconds: float, rounds: int, warmup: float = 0.2) -> dict:
+    """Warms up each `step` of {name: step}, then runs interleaved rounds (A B C ... A B C ...) of
+    `seconds` each; returns {name: dict(samples, resets, steps)} with one steps/s sample per round."""
+    for step in runners.values():
+        timed_loop(step, warmup)            # first frames, lazy renderers, caches, kernels
     results = {name: dict(samples=[], resets=0, steps=0) for name in runners}
     for _ in range(rounds):
-        for name, (step, _) in runners.items():
+        for name, step in runners.items():
             steps, elapsed, resets = timed_loop(step, seconds)
             results[name]["samples"].append(steps / elapsed)
             results[name]["resets"] += resets
             results[name]["steps"] += steps
-    for _, close in runners.values():
+    return results
+
+
+def measure(configs, seconds: float, rounds: int, warmup: float = 0.2) -> dict:
+    """Interleaved rounds over `configs`; returns {name: dict(samples, resets)} with steps/s samples."""
+    state = initial_state()
+    runners, closers = {}, []
+    for name, make in configs:
+        step, close = make(state)
+        runners[name] = step
+        closers.append(close)
+    results = interleave(runners, seconds, rounds, warmup)
+    for close in closers:
         close()
+    return results
+
+
+def summarise_samples(results: dict) -> dict:
+    """Adds median, min, max per second and ms per step (of the median) to each entry."""
+    for entry in results.values():
+        samples = entry["samples"]
+        entry.update(median=statistics.median(samples), min=min(samples), max=max(samples))
+        entry["ms_per_step"] = 1000.0 / entry["median"]
     return results
 
 
 def summarise(results: dict) -> dict:
     """Adds median, min, max steps/s, ms/step (of the median) and ratio to the floor."""
-    for entry in results.values():
-        samples = entry["samples"]
-        entry.update(median=statistics.median(samples), min=min(samples), max=max(samples))
-        entry["ms_per_step"] = 1000.0 / entry["median"]
+    summarise_samples(results)
     floor = results[FLOOR]["ms_per_step"]
     for entry in results.values():
         entry["ratio_to_floor"] = entry["ms_per_step"] / floor
@@ -262,18 +302,41 @@ def machine() -> dict:
                 LP_NUM_THREADS=os.environ.get("LP_NUM_THREADS", "unset"))
 
 
+def markdown_table(header, rows) -> str:
+    """A markdown table of `header` (column names) and `rows` (sequences of cell strings)."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
 def table(results: dict) -> str:
     """The results as a markdown table."""
-    rows = ["| configuration | steps/s median | range | ms/step | ratio to floor |", "|---|---|---|---|---|"]
-    for name, e in results.items():
-        rows.append(f"| {name} | {e['median']:.0f} | {e['min']:.0f}-{e['max']:.0f} | "
-                    f"{e['ms_per_step']:.3f} | {e['ratio_to_floor']:.2f}x |")
-    return "\n".join(rows)
+    return markdown_table(
+        ("configuration", "steps/s median", "range", "ms/step", "ratio to floor"),
+        [(name, f"{e['median']:.0f}", f"{e['min']:.0f}-{e['max']:.0f}", f"{e['ms_per_step']:.3f}",
+          f"{e['ratio_to_floor']:.2f}x") for name, e in results.items()])
+
+
+def command_line() -> str:
+    """The command as it was typed (module form)."""
+    return "python -m mjland.bench " + shlex.join(sys.argv[1:])
+
+
+def print_machine(info: dict, command: str) -> None:
+    print("machine: " + ", ".join(f"{k}={v}" for k, v in info.items()))
+    print(f"command: {command}")
+
+
+def write_json(path, payload: dict) -> None:
+    if path:
+        with open(path, "w") as f:
+            json.dump(payload, f, indent=2)
+        print(f"wrote {path}")
 
 
 def run_env(args) -> int:
     """The `env` subcommand: measure, print the table, the ratios and the machine; optionally write JSON."""
-    command = "python -m mjland.bench " + shlex.join(sys.argv[1:])
+    command = command_line()
     print(f"Measuring {len(CONFIGS)} configurations, {args.rounds} interleaved rounds x {args.seconds} s "
           f"(~{len(CONFIGS) * args.rounds * args.seconds:.0f} s) ...", flush=True)
     results = summarise(measure(CONFIGS, args.seconds, args.rounds))
@@ -290,13 +353,10 @@ def run_env(args) -> int:
     print(f"paper cost / floor: {paper:.3f} / {floor:.3f} ms = {paper / floor:.2f}x")
     print(f"aero overhead: {aero_us:.0f} us per env step (10 substeps)")
     print(f"task {TASK}, fixed level-trim action {np.round(trim_action(), 4).tolist()}, resets counted in the time")
-    print("machine: " + ", ".join(f"{k}={v}" for k, v in info.items()))
-    print(f"command: {command}")
+    print_machine(info, command)
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(dict(command=command, machine=info, task=TASK, seconds=args.seconds, rounds=args.rounds,
-                           action=trim_action().tolist(), results=results), f, indent=2)
-        print(f"wrote {args.json}")
+        write_json(args.json, dict(command=command, machine=info, task=TASK, seconds=args.seconds, rounds=args.rounds,
+                                   action=trim_action().tolist(), results=results))
     return 0
 
 
@@ -306,9 +366,209 @@ def add_env_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="FILE", help="also write the numbers to FILE")
 
 
+# -- train: updates/s and collection env steps/s of the agent presets --------------------------
+
+TRAIN_PRESETS = ("paper", "fast")
+REPLAY_FILL = 3000          # transitions in the main replay (frames rendered under random actions)
+DEMO_FILL = 1000            # transitions in the demonstration replay (fast only)
+GOAL_BATCH, GOAL_UPDATES_PER_S, GOAL_RATIO = 64, 20.0, 5.0
+
+
+def fill_replays(replay, demos, seed: int = 0) -> None:
+    """Fills `replay` with REPLAY_FILL and then `demos` with DEMO_FILL transitions of land_case1
+    (state=True) flown with uniform random actions, episodes reset when they end."""
+    env = mjland.load(TASK, state=True, seed=seed)
+    spec, rng = env.action_spec(), np.random.default_rng(seed)
+    for buffer, count in ((replay, REPLAY_FILL), (demos, DEMO_FILL)):
+        added, timestep = 0, None
+        while added < count:
+            if timestep is None or timestep.last():
+                timestep = env.reset()
+                buffer.add_first(timestep.observation["image"], timestep.observation["state"])
+            action = rng.uniform(spec.minimum, spec.maximum).astype(np.float32)
+            timestep = env.step(action)
+            buffer.add(action, timestep.reward, timestep.discount, timestep.observation["image"],
+                       timestep.observation["state"])
+            added += 1
+    env.close()
+
+
+def make_update(agent, config, batch_size: int, replay, demos, rng):
+    """One `agent.update` on a batch sampled like `Trainer._update` (sampling included)."""
+    demo_batch = batch_size // 4 if config.demo_episodes else 0
+
+    def step():
+        batch = replay.sample(batch_size - demo_batch, rng, config.n_step, config.gamma)
+        demo = demos.sample(demo_batch, rng, config.n_step, config.gamma) if demo_batch else None
+        agent.update(batch, demo)
+        return False
+    return step
+
+
+def make_collect(agent, seed: int):
+    """One collection step of the training loop: act with exploration, env.step, replay.add;
+    an episode that ends is reset (noise reset, add_first) inside the step that ended it."""
+    from mjland.agent.replay import ImageReplay
+    from mjland.tasks import STATE_SIZE
+    env = mjland.load(TASK, state=True, seed=seed)
+    ring = ImageReplay(10_000, state_dim=STATE_SIZE)
+    current = [None]
+
+    def reset():
+        current[0] = env.reset()
+        agent.noise.reset()
+        ring.add_first(current[0].observation["image"], current[0].observation["state"])
+
+    def step():
+        action = agent.act(current[0].observation["image"], explore=True)
+        timestep = current[0] = env.step(action)
+        ring.add(action, timestep.reward, timestep.discount, timestep.observation["image"],
+                 timestep.observation["state"])
+        if timestep.last():
+            reset()
+            return True
+        return False
+    reset()
+    return step, env.close
+
+
+def train_devices(spec: str) -> list:
+    import torch
+    if spec == "auto":
+        return ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    devices = [d.strip() for d in spec.split(",") if d.strip()]
+    for device in devices:
+        if device not in ("cpu", "cuda"):
+            raise ValueError(f"unknown device {device!r}: use auto, cpu, cuda or cpu,cuda")
+        if device == "cuda" and not torch.cuda.is_available():
+            raise ValueError("--devices cuda: torch sees no CUDA device")
+    return devices
+
+
+def run_train(args) -> int:
+    """The `train` subcommand: updates/s and collection env steps/s of both presets, derived numbers."""
+    import torch
+    from mjland.agent.config import preset
+    from mjland.agent.ddpg import DDPG
+    from mjland.agent.replay import ImageReplay
+    from mjland.tasks import STATE_SIZE
+
+    command = command_line()
+    try:
+        devices = train_devices(args.devices)
+        batch_sizes = [int(b) for b in args.batch_sizes.split(",") if b.strip()]
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    configs = {name: preset(name) for name in TRAIN_PRESETS}
+    for config in configs.values():         # the default batch size is needed for the prediction
+        if config.batch_size not in batch_sizes:
+            batch_sizes.append(config.batch_size)
+    batch_sizes = sorted(set(batch_sizes))
+    threads = torch.get_num_threads()
+    n_configs = len(devices) * len(TRAIN_PRESETS) * (len(batch_sizes) + 1)
+    print(f"Measuring {n_configs} configurations on {', '.join(devices)}, {args.rounds} interleaved rounds x "
+          f"{args.seconds} s (~{n_configs * args.rounds * args.seconds:.0f} s) after filling the replays ...")
+    print(f"torch {torch.__version__}, torch.get_num_threads() = {threads} (default, not set)", flush=True)
+
+    capacity = max(c.replay_capacity for c in configs.values())
+    replay = ImageReplay(capacity, state_dim=STATE_SIZE)
+    demos = ImageReplay(max(1, configs["fast"].demo_episodes * 600), state_dim=STATE_SIZE)
+    fill_start = time.perf_counter()
+    fill_replays(replay, demos)
+    fill_s = time.perf_counter() - fill_start
+
+    probe = mjland.load(TASK, state=True)
+    action_spec = probe.action_spec()
+    probe.close()
+    rng = np.random.default_rng(0)
+    runners, closers, keys = {}, [], {}
+    for device in devices:
+        agents = {name: DDPG(config, action_spec, STATE_SIZE, device=device, seed=0) for name, config in configs.items()}
+        for batch_size in batch_sizes:          # round order: presets interleaved within each batch size
+            for name, config in configs.items():
+                label = f"{device} update {name} b{batch_size}"
+                runners[label] = make_update(agents[name], config, batch_size, replay, demos, rng)
+                keys[label] = dict(device=device, measurement="updates", preset=name, batch_size=batch_size)
+        for i, name in enumerate(configs):
+            label = f"{device} collect {name}"
+            runners[label], close = make_collect(agents[name], seed=1 + i)
+            closers.append(close)
+            keys[label] = dict(device=device, measurement="collect env steps", preset=name, batch_size=None)
+    start = time.perf_counter()
+    results = summarise_samples(interleave(runners, args.seconds, args.rounds))
+    measure_s = time.perf_counter() - start
+    for close in closers:
+        close()
+    for label, entry in results.items():
+        entry.update(keys[label])
+
+    def rate(device, measurement, name, batch_size=None):
+        what = f"update {name} b{batch_size}" if measurement == "update" else f"collect {name}"
+        return results[f"{device} {what}"]
+
+    info = dict(machine(), torch=torch.__version__, torch_threads=threads,
+                cuda=torch.cuda.get_device_name(0) if "cuda" in devices else "not used")
+    print()
+    print(markdown_table(
+        ("device", "measurement", "preset", "batch", "per s median", "range", "ms each"),
+        [(e["device"], e["measurement"], e["preset"], e["batch_size"] or "-", f"{e['median']:.1f}",
+          f"{e['min']:.1f}-{e['max']:.1f}", f"{e['ms_per_step']:.2f}") for e in results.values()]))
+    print()
+    derived = {}
+    for device in devices:
+        d = derived[device] = dict(ratio={}, predicted={})
+        ratios = []
+        for batch_size in batch_sizes:
+            fast, paper = (rate(device, "update", n, batch_size)["median"] for n in ("fast", "paper"))
+            d["ratio"][batch_size] = fast / paper
+            ratios.append(f"batch {batch_size}: {fast:.1f} / {paper:.1f} = {fast / paper:.2f}x")
+        print(f"fast / paper updates/s ({device}): " + "; ".join(ratios))
+        fast, paper = (rate(device, "update", n, GOAL_BATCH)["median"] for n in ("fast", "paper"))
+        ok_rate, ok_ratio = fast >= GOAL_UPDATES_PER_S, fast >= GOAL_RATIO * paper
+        d["goal"] = dict(fast=fast, paper=paper, ratio=fast / paper, passed=ok_rate and ok_ratio)
+        print(f"goal ({device}, batch {GOAL_BATCH}): {'PASS' if ok_rate and ok_ratio else 'FAIL'}: fast {fast:.1f} "
+              f"updates/s {'>=' if ok_rate else '<'} {GOAL_UPDATES_PER_S:.0f} [{'PASS' if ok_rate else 'FAIL'}], "
+              f"fast/paper {fast / paper:.2f}x {'>=' if ok_ratio else '<'} {GOAL_RATIO:.0f}x "
+              f"[{'PASS' if ok_ratio else 'FAIL'}]")
+        print(f"predicted end-to-end training ({device}), derived from the collect and update rows, not measured: "
+              f"1 / (t_collect + t_update / update_every)")
+        for name, config in configs.items():
+            t_collect = rate(device, "collect", name)["ms_per_step"]
+            t_update = rate(device, "update", name, config.batch_size)["ms_per_step"]
+            predicted = 1000.0 / (t_collect + t_update / config.update_every)
+            d["predicted"][name] = predicted
+            print(f"  {name:5s} (batch {config.batch_size}, update_every {config.update_every}): "
+                  f"1 / ({t_collect:.2f} + {t_update:.2f} / {config.update_every}) ms = {predicted:.1f} env steps/s")
+    per = replay.bytes_per_transition
+    print(f"replay: {per} B per transition (state_dim {STATE_SIZE}) = {per * 100_000 / 1e6:.1f} MB "
+          f"({per * 100_000 / 2 ** 30:.2f} GiB) per 100k transitions")
+    print(f"data: replay {len(replay)} + demo replay {len(demos)} transitions rendered from {TASK} (state=True) "
+          f"under uniform random actions ({fill_s:.1f} s); fast samples batch - batch//4 from the replay and "
+          f"batch//4 from the demo replay; sampling is inside the timed update; collection = act(explore=True) "
+          f"+ env.step + replay.add, resets counted; measured {measure_s:.0f} s")
+    print_machine(info, command)
+    if args.json:
+        write_json(args.json, dict(command=command, machine=info, task=TASK, seconds=args.seconds,
+                                   rounds=args.rounds, batch_sizes=batch_sizes, devices=devices,
+                                   replay_bytes_per_transition=per, replay_fill=len(replay),
+                                   demo_fill=len(demos), results=results, derived=derived))
+    return 0
+
+
+def add_train_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--batch_sizes", default="32,64,128", help="comma-separated batch sizes (64 is always added)")
+    parser.add_argument("--seconds", type=float, default=2.0, help="seconds per configuration per round")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds")
+    parser.add_argument("--devices", default="auto", help="auto (cpu, and cuda when available), cpu, cuda or cpu,cuda")
+    parser.add_argument("--json", metavar="FILE", help="also write the numbers to FILE")
+
+
 # name -> (help, add_arguments, run)
 SUBCOMMANDS = {
     "env": ("environment steps/s against a bare MuJoCo floor", add_env_arguments, run_env),
+    "train": ("agent updates/s and collection env steps/s of the paper and fast presets",
+              add_train_arguments, run_train),
 }
 
 

@@ -210,3 +210,17 @@ def test_every_config_field_is_a_flag():
     names = set(values)
     assert {f.name for f in dataclasses.fields(Config)} <= names
     assert {"task", "agent", "steps", "seed", "device", "logdir", "resume"} <= names
+
+
+def test_random_shift_moves_images_by_at_most_pad_pixels():
+    from mjland.agent.ddpg import random_shift
+    images = torch.zeros(16, 128, 128, 1, dtype=torch.uint8)
+    images[:, 60:68, 60:68] = 255
+    shifted = random_shift(images, 6, torch.Generator().manual_seed(0))
+    assert shifted.shape == images.shape and shifted.dtype == torch.uint8
+    rows = [torch.nonzero(s[:, :, 0]).float().mean(0) for s in shifted]
+    offsets = torch.stack(rows) - torch.tensor([63.5, 63.5])
+    assert offsets.abs().max() <= 6 + 1e-6
+    assert len({tuple(o.tolist()) for o in offsets}) > 4          # different shifts per image
+    again = random_shift(images, 6, torch.Generator().manual_seed(0))
+    assert torch.equal(shifted, again)
