@@ -15,6 +15,8 @@ if os.environ.get("MUJOCO_GL") in ("egl", "osmesa"):
 from mjland.policies import load_policy  # noqa: E402,F401
 from mjland.tasks import SUITE  # noqa: E402
 
+__all__ = ["TASKS", "load", "load_policy"]
+
 TASKS = tuple(SUITE.keys())
 
 

@@ -25,7 +25,7 @@ from dm_control.utils import containers
 from dm_env import specs
 
 from mjland.sim import aero, runway, turbulence
-from mjland.sim.physics import ACTUATORS, SURFACES, LandingPhysics, euler_to_quat
+from mjland.sim.physics import ACTUATORS, LandingPhysics, euler_to_quat
 from mjland.sim.rendering import IMAGE_SIZE, PIPELINES, OnboardCamera
 
 SUITE = containers.TaggedTasks()

@@ -10,8 +10,10 @@ cheaper and more reliable on a 2-core CPU:
   * twin critics with clipped target-policy smoothing and delayed actor updates (TD3);
   * 3-step returns, tau 0.005, one update every 2 env steps;
   * a smaller actor encoder (16-32-32 filters) on the image average-pooled to 64x64;
-  * warm start from autopilot demonstrations: they fill the replay first, the actor is
-    behaviour-cloned on them, and a behaviour-cloning term stays in the actor loss on demo samples.
+  * half the exploration noise (OU sigma 0.1): the roll border is only 15 deg in cases 1-2;
+  * warm start from autopilot demonstrations: they fill a replay of their own (a quarter of each
+    batch), the actor is behaviour-cloned on them, and a behaviour-cloning term stays in the actor
+    loss on the demo samples, with Q normalised by its mean magnitude as in TD3+BC.
 """
 
 import dataclasses
@@ -57,8 +59,8 @@ PRESETS = {
     "fast": Config(
         conv_channels=(16, 32, 32), downsample=2, actor_hidden=(256, 256), critic_hidden=(256, 256),
         critic_input="state", twin_critics=True, tau=0.005, n_step=3, policy_delay=2,
-        target_noise=0.2, update_every=2, learning_starts=0, demo_episodes=30,
-        bc_pretrain_updates=1500, bc_weight=1.0),
+        target_noise=0.2, update_every=2, learning_starts=0, ou_sigma=0.1, demo_episodes=30,
+        bc_pretrain_updates=3000, bc_weight=1.0),
 }
 
 

@@ -134,10 +134,15 @@ class DDPG:
         self.updates += 1
         if self.updates % self.config.policy_delay == 0:
             action = self.actor(t["image"])
-            actor_loss = -self.critics[0](critic_input, action).mean()
+            q = self.critics[0](critic_input, action)
             if demos is not None and self.config.bc_weight:
+                # TD3+BC (Fujimoto and Gu 2021): Q normalised by its mean magnitude, so the
+                # behaviour-cloning weight means the same whatever the scale of the returns.
                 n_demo = len(demos["action"])
-                actor_loss = actor_loss + self.config.bc_weight * self._bc_loss(action[-n_demo:], t["action"][-n_demo:])
+                actor_loss = (-q.mean() / q.abs().mean().detach().clamp_min(1e-6)
+                              + self.config.bc_weight * self._bc_loss(action[-n_demo:], t["action"][-n_demo:]))
+            else:
+                actor_loss = -q.mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_optimizer.step()

@@ -65,7 +65,6 @@ class LandingPhysics(dm_mujoco.Physics):
         model = self.model.ptr
         self._body = model.body("techpod").id
         self._surface_qpos = [int(model.jnt_qposadr[model.joint(n).id]) for n in SURFACES]
-        self._surface_qvel = [int(model.jnt_dofadr[model.joint(n).id]) for n in SURFACES]
         self._aircraft_geoms = {i for i in range(model.ngeom) if model.geom_bodyid[i] != 0}
         self.wind = (0.0, 0.0, 0.0)
         self.touchdown = None
