@@ -59,15 +59,15 @@ def test_network_shapes_and_action_bounds():
     critic = ImageCritic(ConvEncoder((32, 32, 32)), (200, 200), 6)
     images = torch.randint(0, 256, (5, 128, 128, 1), dtype=torch.uint8)
     with torch.no_grad():
-        for layer in actor.head:                       # saturate the tanh both ways
-            if isinstance(layer, torch.nn.Linear):
-                layer.bias.fill_(50.0)
+        typical = actor(images)
+        last = actor.head[-1]                          # saturate the tanh both ways
+        last.weight.zero_()
+        last.bias.fill_(50.0)
         high = actor(images)
-        for layer in actor.head:
-            if isinstance(layer, torch.nn.Linear):
-                layer.bias.fill_(-50.0)
-                layer.weight.abs_()
+        last.bias.fill_(-50.0)
         low = actor(images)
+    assert torch.all(typical <= torch.tensor(SPEC.maximum, dtype=torch.float32))
+    assert torch.all(typical >= torch.tensor(SPEC.minimum, dtype=torch.float32))
     assert high.shape == (5, 6) and critic(images, high).shape == (5,)
     assert torch.all(high <= torch.tensor(SPEC.maximum, dtype=torch.float32) + 1e-6)
     assert torch.all(low >= torch.tensor(SPEC.minimum, dtype=torch.float32) - 1e-6)

@@ -166,15 +166,15 @@ class Trainer:
     """Owns the environment, agent, replay and counters of one run."""
 
     def __init__(self, settings: RunSettings, config: Config, logdir: str, resume: bool):
-        values = self.values = settings
-        self.config, self.logdir = config, logdir
-        device = values.device
+        self.settings, self.config, self.logdir = settings, config, logdir
+        device = settings.device
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
-        self.env = mjland.load(values.task, state=True, seed=values.seed, turbulence=values.turbulence)
-        self.eval_env = mjland.load(values.task, state=True, seed=values.seed + 10_000, turbulence=values.turbulence)
-        self.agent = DDPG(self.config, self.env.action_spec(), STATE_SIZE, device=device, seed=values.seed)
-        self.rng = np.random.default_rng(values.seed)
+        self.env = mjland.load(settings.task, state=True, seed=settings.seed, turbulence=settings.turbulence)
+        self.eval_env = mjland.load(settings.task, state=True, seed=settings.seed + 10_000,
+                                    turbulence=settings.turbulence)
+        self.agent = DDPG(self.config, self.env.action_spec(), STATE_SIZE, device=device, seed=settings.seed)
+        self.rng = np.random.default_rng(settings.seed)
         self.step = self.episodes = 0
         self.wall_offset = 0.0
         self.next_eval, self.next_checkpoint = settings.eval_every, settings.checkpoint_every
@@ -275,10 +275,10 @@ class Trainer:
                 "replay/size": len(self.replay)})
             progress(self.step, total_steps, wall, agent.updates, self.recent)
             if self.step >= self.next_eval or self.step >= total_steps:
-                logger.log(self.step, agent.updates, wall, evaluate(self.eval_env, agent, self.values.eval_episodes))
-                self.next_eval = (self.step // self.values.eval_every + 1) * self.values.eval_every
+                logger.log(self.step, agent.updates, wall, evaluate(self.eval_env, agent, self.settings.eval_episodes))
+                self.next_eval = (self.step // self.settings.eval_every + 1) * self.settings.eval_every
             if self.step >= self.next_checkpoint:
-                self.next_checkpoint = (self.step // self.values.checkpoint_every + 1) * self.values.checkpoint_every
+                self.next_checkpoint = (self.step // self.settings.checkpoint_every + 1) * self.settings.checkpoint_every
                 self.save(wall)
         self.save(time.time() - start)
 
