@@ -40,7 +40,7 @@ def define_flags(flag_values=flags.FLAGS):
     define = dict(flag_values=flag_values)
     flags.DEFINE_string("task", "land_case1", f"Task: one of {', '.join(mjland.TASKS)}.", **define)
     flags.DEFINE_string("agent", "fast", f"Agent preset: one of {', '.join(PRESETS)}.", **define)
-    flags.DEFINE_integer("steps", 30_000, "Environment steps to train for (whole episodes: the last may "
+    flags.DEFINE_integer("steps", 80_000, "Environment steps to train for (whole episodes: the last may "
                          "run past it).", lower_bound=1, **define)
     flags.DEFINE_integer("seed", 0, "Seed of everything: networks, noise, replay sampling, env draws.", **define)
     flags.DEFINE_string("device", "auto", "auto (CUDA when present), cpu or cuda.", **define)
@@ -153,7 +153,7 @@ class RunSettings:
     """What a run does besides the agent's hyperparameters (the non-agent flags)."""
     task: str = "land_case1"
     agent: str = "fast"
-    steps: int = 30_000
+    steps: int = 80_000
     seed: int = 0
     device: str = "auto"
     eval_every: int = 5_000
