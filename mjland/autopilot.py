@@ -22,7 +22,7 @@ import math
 import numpy as np
 from absl import app, flags
 
-from mjland.sim import aero
+from mjland.sim import aero, turbulence
 from mjland.tasks import flight_state_vector
 
 GRAVITY = 9.81
@@ -159,35 +159,25 @@ class Autopilot:
         return vx * y_axis[0] + vy * y_axis[1] + vz * y_axis[2]
 
 
-def fly(env, policy):
-    """Flies one episode; returns (outcome dict, episode return)."""
-    timestep = env.reset()
-    total = 0.0
-    while not timestep.last():
-        timestep = env.step(policy(timestep))
-        total += timestep.reward
-    return env.task.outcome, total
-
-
 def main(argv):
     del argv
     import mjland
+    from mjland.evaluate import fly, summarise
     options = flags.FLAGS
-    env = mjland.load(options.task, seed=options.seed, turbulence=options.turbulence)
+    env = mjland.load(options.task, seed=options.seed, turbulence=turbulence.parse_level(options.turbulence))
     policy = Autopilot(env)
-    outcomes = []
+    outcomes, returns = [], []
     for _ in range(options.episodes):
-        outcome, _ = fly(env, policy)
+        outcome, total = fly(env, policy)
         outcomes.append(outcome)
+        returns.append(total)
         print(json.dumps(outcome))
     if options.episodes > 1:
-        landed = sum(o["landed"] for o in outcomes)
-        # The paper's looser criterion: final height < 0.2 m and lateral error < 0.5 m at touchdown.
-        paper = sum(o["lateral_error"] is not None and o["final_height"] < 0.2 and o["lateral_error"] < 0.5
-                    for o in outcomes)
+        summary = summarise(outcomes, returns)
         print(json.dumps(dict(task=options.task, seed=options.seed, turbulence=options.turbulence,
-                              episodes=len(outcomes), landed=landed, success_rate=landed / len(outcomes),
-                              paper_criterion_rate=paper / len(outcomes))))
+                              episodes=len(outcomes), landed=sum(o["landed"] for o in outcomes),
+                              success_rate=summary["success_rate"],
+                              paper_criterion_rate=summary["paper_criterion_rate"])))
 
 
 if __name__ == "__main__":

@@ -2,20 +2,30 @@
 
 import os
 
-POLICIES = ("autopilot",)
+import numpy as np
+
+POLICIES = ("autopilot", "zero", "random")
 
 
-def load_policy(spec: str, env):
+def load_policy(spec: str, env, seed: int = 0):
     """Returns a callable policy for `env`.
 
     Args:
-      spec: 'autopilot' (the scripted state-feedback controller of `mjland.autopilot`) or the
+      spec: 'autopilot' (the scripted state-feedback controller of `mjland.autopilot`), 'zero' (every
+        command 0: surfaces neutral, engine off), 'random' (uniform within the action bounds), or the
         path of a `policy.pt` written by `train.py` (an image-only actor).
       env: the environment the policy will fly (a `mjland.load` environment).
+      seed: seeds the 'random' policy.
     """
+    spec_bounds = env.action_spec()
     if spec == "autopilot":
         from mjland.autopilot import Autopilot   # lazily: `python -m mjland.autopilot` runs it as __main__
         return Autopilot(env)
+    if spec == "zero":
+        return lambda timestep: np.zeros(spec_bounds.shape)
+    if spec == "random":
+        rng = np.random.default_rng(seed)
+        return lambda timestep: rng.uniform(spec_bounds.minimum, spec_bounds.maximum)
     if spec.endswith(".pt") or os.path.sep in spec:
         from mjland.agent.policy import ActorPolicy
         return ActorPolicy(spec, env)

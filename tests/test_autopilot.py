@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import mjland
-from mjland.autopilot import fly
+from mjland.evaluate import fly
 
 
 @pytest.mark.parametrize("task", ["land_case1", "land_case2", "land_case3"])

@@ -9,7 +9,7 @@ import pytest
 
 import mjland
 from mjland.agent.checkpoint import load_policy_file
-from mjland.autopilot import fly
+from mjland.evaluate import fly
 
 POLICIES = sorted((pathlib.Path(__file__).resolve().parents[1] / "policies").glob("*.pt"))
 

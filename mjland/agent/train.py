@@ -30,6 +30,8 @@ from mjland.agent.config import PRESETS, Config, preset
 from mjland.agent.ddpg import DDPG
 from mjland.agent.replay import ImageReplay
 from mjland.autopilot import Autopilot
+from mjland.evaluate import fly, summarise
+from mjland.sim import turbulence
 from mjland.tasks import STATE_SIZE
 
 RESUMABLE_CHANGES = {"steps", "device"}   # settings a resumed run may change
@@ -49,7 +51,8 @@ def define_flags(flag_values=flags.FLAGS):
     flags.DEFINE_integer("eval_every", 5_000, "Env steps between noise-free evaluations.", lower_bound=1, **define)
     flags.DEFINE_integer("eval_episodes", 5, "Episodes per evaluation.", lower_bound=1, **define)
     flags.DEFINE_integer("checkpoint_every", 5_000, "Env steps between checkpoints.", lower_bound=1, **define)
-    flags.DEFINE_string("turbulence", None, "Train under turbulence: light, moderate or severe.", **define)
+    flags.DEFINE_string("turbulence", None, "Train under turbulence: light, moderate, severe or W20 in m/s.",
+                        **define)
     for field in dataclasses.fields(Config):   # every agent option is a flag overriding the preset
         flags.DEFINE_string(field.name, None, f"Agent option (default from the preset): {field.type}.", **define)
 
@@ -109,23 +112,16 @@ class Logger:
 
 
 def evaluate(env, agent, episodes: int) -> dict:
-    """Noise-free episodes: mean return and outcome metrics."""
-    outcomes, returns = [], []
-    for _ in range(episodes):
-        timestep, total = env.reset(), 0.0
-        while not timestep.last():
-            timestep = env.step(agent.act(timestep.observation["image"], explore=False))
-            total += timestep.reward
-        outcomes.append(env.task.outcome)
-        returns.append(total)
-
-    def mean(key):
-        values = [o[key] for o in outcomes if o[key] is not None]
-        return float(np.mean(values)) if values else None
-    return {"eval/return": np.mean(returns), "eval/success_rate": np.mean([o["landed"] for o in outcomes]),
-            "eval/final_height": mean("final_height"), "eval/lateral_error": mean("lateral_error"),
-            "eval/heading_error_deg": mean("heading_error_deg"), "eval/sink_rate": mean("sink_rate"),
-            "eval/touchdown_x": mean("touchdown_x")}
+    """Noise-free episodes: mean return, success rates and mean touchdown metrics."""
+    def policy(timestep):
+        return agent.act(timestep.observation["image"], explore=False)
+    results = [fly(env, policy) for _ in range(episodes)]
+    summary = summarise([outcome for outcome, _ in results], [total for _, total in results])
+    scalars = {"eval/return": summary["return_mean"], "eval/success_rate": summary["success_rate"],
+               "eval/paper_criterion_rate": summary["paper_criterion_rate"]}
+    for key in ("final_height", "lateral_error", "heading_error_deg", "sink_rate", "touchdown_x"):
+        scalars[f"eval/{key}"] = summary[key]["mean"] if summary[key] else None
+    return scalars
 
 
 def collect_demonstrations(env, agent, demos: ImageReplay, episodes: int) -> None:
@@ -170,9 +166,9 @@ class Trainer:
         device = settings.device
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
-        self.env = mjland.load(settings.task, state=True, seed=settings.seed, turbulence=settings.turbulence)
-        self.eval_env = mjland.load(settings.task, state=True, seed=settings.seed + 10_000,
-                                    turbulence=settings.turbulence)
+        gusts = turbulence.parse_level(settings.turbulence)
+        self.env = mjland.load(settings.task, state=True, seed=settings.seed, turbulence=gusts)
+        self.eval_env = mjland.load(settings.task, state=True, seed=settings.seed + 10_000, turbulence=gusts)
         self.agent = DDPG(self.config, self.env.action_spec(), STATE_SIZE, device=device, seed=settings.seed)
         self.rng = np.random.default_rng(settings.seed)
         self.step = self.episodes = 0

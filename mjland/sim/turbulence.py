@@ -127,3 +127,13 @@ class DrydenTurbulence:
         vg = sv * math.sqrt(lv / (math.pi * v)) * (s3 * self._xv[0] + (1 - s3) * self._xv[1])
         wg = sw * math.sqrt(lw / (math.pi * v)) * (s3 * self._xw[0] + (1 - s3) * self._xw[1])
         return np.array([ug, -vg, -wg])  # MIL y-right/z-down -> y-left/z-up
+
+
+def parse_level(text):
+    """A command-line turbulence value: None, a level name, or a number (W20 in m/s)."""
+    if text is None:
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        return text

@@ -1,0 +1,103 @@
+"""Noise-free, seeded evaluation of a policy: one JSON line per episode and a summary table.
+
+    python -m mjland.evaluate --task land_case1 --policy policies/land_case1.pt --episodes 10 --seed 0
+    python -m mjland.evaluate --task land_random --policy autopilot --episodes 50 --turbulence light --json out.json
+
+`--policy` is a policy.pt path, `autopilot`, `zero` (all commands 0) or `random` (uniform, seeded).
+"""
+
+import collections
+import json
+import os
+
+import numpy as np
+from absl import app, flags
+
+
+def fly(env, policy):
+    """Flies one episode; returns (outcome dict, episode return)."""
+    timestep = env.reset()
+    total = 0.0
+    while not timestep.last():
+        timestep = env.step(policy(timestep))
+        total += timestep.reward
+    return env.task.outcome, total
+
+
+def summarise(outcomes, returns) -> dict:
+    """Success rates, the paper's two metrics (mean and worst) and the other touchdown numbers."""
+    def stats(key):
+        values = [o[key] for o in outcomes if o[key] is not None]
+        return dict(mean=float(np.mean(values)), worst=float(np.max(np.abs(values)))) if values else None
+    n = len(outcomes)
+    # The paper's criterion: final height < 0.2 m and lateral error < 0.5 m at touchdown.
+    paper = sum(o["lateral_error"] is not None and o["final_height"] < 0.2 and o["lateral_error"] < 0.5
+                for o in outcomes)
+    ended = collections.Counter(o["terminated_by"] for o in outcomes)
+    return dict(episodes=n, success_rate=sum(o["landed"] for o in outcomes) / n, paper_criterion_rate=paper / n,
+                final_height=stats("final_height"), lateral_error=stats("lateral_error"),
+                heading_error_deg=stats("heading_error_deg"), sink_rate=stats("sink_rate"),
+                touchdown_x=stats("touchdown_x"), return_mean=float(np.mean(returns)),
+                terminated_by={k: v / n for k, v in sorted(ended.items())})
+
+
+def table(summary: dict) -> str:
+    """The summary as a small markdown table."""
+    rows = [("episodes", summary["episodes"]), ("landed", f"{summary['success_rate']:.0%}"),
+            ("paper criterion (final height < 0.2 m, lateral < 0.5 m)", f"{summary['paper_criterion_rate']:.0%}")]
+    for key, unit in (("final_height", "m"), ("lateral_error", "m"), ("heading_error_deg", "deg"),
+                      ("sink_rate", "m/s"), ("touchdown_x", "m")):
+        s = summary[key]
+        rows.append((f"{key} ({unit}) mean / worst", "-" if s is None else f"{s['mean']:.3f} / {s['worst']:.3f}"))
+    rows.append(("return (mean)", f"{summary['return_mean']:.1f}"))
+    rows += [(f"terminated_by {k}", f"{v:.0%}") for k, v in summary["terminated_by"].items()]
+    return "\n".join(["| metric | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows])
+
+
+def _parse_wind(text):
+    if text is None:
+        return None
+    try:
+        wind = [float(x) for x in text.split(",")]
+    except ValueError:
+        wind = []
+    if len(wind) != 3:
+        raise ValueError(f"--wind must be three numbers x,y,z in m/s (world frame), got {text!r}")
+    return wind
+
+
+def main(argv):
+    del argv
+    import mjland
+    from mjland.sim import turbulence
+    options = flags.FLAGS
+    if options.json and not os.path.isdir(os.path.dirname(os.path.abspath(options.json))):
+        raise ValueError(f"--json {options.json}: the directory {os.path.dirname(os.path.abspath(options.json))} "
+                         "does not exist")
+    env = mjland.load(options.task, seed=options.seed, state=options.policy == "autopilot",
+                      wind=_parse_wind(options.wind), turbulence=turbulence.parse_level(options.turbulence))
+    policy = mjland.load_policy(options.policy, env, seed=options.seed)
+    outcomes, returns = [], []
+    for _ in range(options.episodes):
+        outcome, total = fly(env, policy)
+        outcomes.append(outcome)
+        returns.append(total)
+        print(json.dumps(dict(outcome, episode_return=total)))
+    summary = summarise(outcomes, returns)
+    print(table(summary))
+    if options.json:
+        with open(options.json, "w") as f:
+            json.dump(dict(task=options.task, policy=options.policy, seed=options.seed, wind=options.wind,
+                           turbulence=options.turbulence, episodes=outcomes, returns=returns, summary=summary),
+                      f, indent=2)
+
+
+if __name__ == "__main__":
+    flags.DEFINE_string("task", "land_case1", "Task name.")
+    flags.DEFINE_string("policy", "autopilot", "policy.pt path, autopilot, zero or random.")
+    flags.DEFINE_integer("episodes", 10, "Episodes to fly.", lower_bound=1)
+    flags.DEFINE_integer("seed", 0, "Seed of the start draws, turbulence and the random policy.")
+    flags.DEFINE_string("wind", None, "Steady wind x,y,z in m/s (world frame, the velocity of the air).")
+    flags.DEFINE_string("turbulence", None, "light, moderate, severe or W20 in m/s.")
+    flags.DEFINE_string("json", None, "Also write every outcome and the summary to this file.")
+    app.run(main)
