@@ -28,8 +28,6 @@ The action is Box(low, high, (6,), float64) of the commands in
 The episode length is the task's `time_limit` option (20 s), ended as truncated.
 """
 
-import numpy as np
-
 import mjland
 from mjland.sim.rendering import chase_camera, make_renderer
 
@@ -69,10 +67,7 @@ class LandingWrapper(gymnasium.Wrapper):
 
     def reset(self, *, seed=None, options=None):
         if seed is not None:
-            # The start is drawn from these streams during the dm_control reset below.
-            start, turbulence = np.random.SeedSequence(seed).spawn(2)
-            self._task.set_rng_state(dict(start=np.random.default_rng(start).bit_generator.state,
-                                          turbulence=np.random.default_rng(turbulence).bit_generator.state))
+            self._task.reseed(seed)   # the start is drawn from these streams in the reset below
         return self.env.reset(seed=seed, options=options)
 
     def step(self, action):

@@ -141,10 +141,9 @@ class Landing(base.Task):
         self._image_pipeline = image_pipeline
         self._time_limit = time_limit
         self._control_timestep = control_timestep
-        seeds = np.random.SeedSequence(seed).spawn(2)
-        self._start_rng = np.random.default_rng(seeds[0])
         self._turbulence = (None if turbulence_level is None else
-                            turbulence.DrydenTurbulence(turbulence_level, np.random.default_rng(seeds[1])))
+                            turbulence.DrydenTurbulence(turbulence_level, np.random.default_rng()))
+        self.reseed(seed)
         self._camera = None
         self.outcome = None
 
@@ -230,6 +229,13 @@ class Landing(base.Task):
                 and heading_error <= self.LANDED_HEADING_DEG and abs(outcome["roll_deg"]) <= self.LANDED_ROLL_DEG
                 and outcome["sink_rate"] <= self.LANDED_SINK_RATE)
         return outcome
+
+    def reseed(self, seed) -> None:
+        """Restarts the start draws and the turbulence from `seed`, as separate streams."""
+        start, gusts = np.random.SeedSequence(seed).spawn(2)
+        self._start_rng = np.random.default_rng(start)
+        if self._turbulence:
+            self._turbulence.rng = np.random.default_rng(gusts)
 
     def rng_state(self) -> dict:
         """The random streams' states (start draws, turbulence), for exact resumes."""
