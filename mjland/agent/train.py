@@ -276,7 +276,8 @@ class Trainer:
             if self.step >= self.next_checkpoint:
                 self.next_checkpoint = (self.step // self.settings.checkpoint_every + 1) * self.settings.checkpoint_every
                 self.save(wall)
-        self.save(time.time() - start)
+        if self.replay_file != f"replay-{self.step}.npz":   # not saved at this step already
+            self.save(time.time() - start)
 
     def _update(self, logger, start, demo_batch) -> None:
         config = self.config
