@@ -2,6 +2,10 @@
 
     python -m mjland.evaluate --task land_case1 --policy policies/land_case1.pt --episodes 10 --seed 0
     python -m mjland.evaluate --task land_random --policy autopilot --episodes 50 --turbulence light --json out.json
+    python -m mjland.evaluate --task land_case1 --policy policies/land_case1.pt --episodes 100 --perturb
+
+`--perturb` draws every start around the task's own (`mjland.tasks.PERTURBATION`: +-3 m in x, +-2 m in
+y, +-1 m in z, +-5 deg of heading, +-1 m/s of speed).
 
 `--policy` is a policy.pt path, `autopilot`, `zero` (all commands 0) or `random` (uniform, seeded).
 """
@@ -22,6 +26,31 @@ def fly(env, policy):
         timestep = env.step(policy(timestep))
         total += timestep.reward
     return env.task.outcome, total
+
+
+def evaluate(task: str, policy_spec: str, episodes: int, seed: int = 0, wind=None, turbulence_level=None,
+             perturb: bool = False, on_episode=None) -> dict:
+    """Flies `episodes` seeded, noise-free episodes; returns the outcomes, returns and their summary.
+
+    Args:
+      task: a task name; policy_spec: as `mjland.load_policy`; seed: start draws and turbulence.
+      wind: steady world wind, m/s; turbulence_level: as `mjland.tasks.Landing`.
+      perturb: draw each start around the task's own (`mjland.tasks.PERTURBATION`).
+      on_episode: called with (outcome, return) after each episode.
+    """
+    import mjland
+    from mjland.tasks import PERTURBATION
+    env = mjland.load(task, seed=seed, state=policy_spec == "autopilot", wind=wind, turbulence=turbulence_level,
+                      perturbation=PERTURBATION if perturb else None)
+    policy = mjland.load_policy(policy_spec, env, seed=seed)
+    outcomes, returns = [], []
+    for _ in range(episodes):
+        outcome, total = fly(env, policy)
+        outcomes.append(outcome)
+        returns.append(total)
+        if on_episode:
+            on_episode(outcome, total)
+    return dict(episodes=outcomes, returns=returns, summary=summarise(outcomes, returns))
 
 
 def summarise(outcomes, returns) -> dict:
@@ -68,28 +97,19 @@ def _parse_wind(text):
 
 def main(argv):
     del argv
-    import mjland
     from mjland.sim import turbulence
     options = flags.FLAGS
     if options.json and not os.path.isdir(os.path.dirname(os.path.abspath(options.json))):
         raise ValueError(f"--json {options.json}: the directory {os.path.dirname(os.path.abspath(options.json))} "
                          "does not exist")
-    env = mjland.load(options.task, seed=options.seed, state=options.policy == "autopilot",
-                      wind=_parse_wind(options.wind), turbulence=turbulence.parse_level(options.turbulence))
-    policy = mjland.load_policy(options.policy, env, seed=options.seed)
-    outcomes, returns = [], []
-    for _ in range(options.episodes):
-        outcome, total = fly(env, policy)
-        outcomes.append(outcome)
-        returns.append(total)
-        print(json.dumps(dict(outcome, episode_return=total)))
-    summary = summarise(outcomes, returns)
-    print(table(summary))
+    result = evaluate(options.task, options.policy, options.episodes, options.seed, _parse_wind(options.wind),
+                      turbulence.parse_level(options.turbulence), options.perturb,
+                      on_episode=lambda outcome, total: print(json.dumps(dict(outcome, episode_return=total))))
+    print(table(result["summary"]))
     if options.json:
         with open(options.json, "w") as f:
             json.dump(dict(task=options.task, policy=options.policy, seed=options.seed, wind=options.wind,
-                           turbulence=options.turbulence, episodes=outcomes, returns=returns, summary=summary),
-                      f, indent=2)
+                           turbulence=options.turbulence, perturb=options.perturb, **result), f, indent=2)
 
 
 if __name__ == "__main__":
@@ -99,5 +119,6 @@ if __name__ == "__main__":
     flags.DEFINE_integer("seed", 0, "Seed of the start draws, turbulence and the random policy.")
     flags.DEFINE_string("wind", None, "Steady wind x,y,z in m/s (world frame, the velocity of the air).")
     flags.DEFINE_string("turbulence", None, "light, moderate, severe or W20 in m/s.")
+    flags.DEFINE_bool("perturb", False, "Draw every start around the task's own (see the module docstring).")
     flags.DEFINE_string("json", None, "Also write every outcome and the summary to this file.")
     app.run(main)

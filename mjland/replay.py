@@ -64,10 +64,16 @@ def _overlay(frame: np.ndarray, lines) -> np.ndarray:
     return np.asarray(image)
 
 
-def frames(env, trajectory):
-    """Yields the side-by-side video frames, re-rendering each recorded state."""
+def frames(env, trajectory, chase_size=CHASE, onboard_scale=ONBOARD_SCALE, overlay=True):
+    """Yields the side-by-side video frames, re-rendering each recorded state.
+
+    Args:
+      chase_size: (height, width) of the chase view, pixels.
+      onboard_scale: integer magnification of the 128x128 onboard view beside it.
+      overlay: draw time, height, airspeed and lateral error on the chase view.
+    """
     physics = env.physics
-    chase = rendering.make_renderer(physics.model.ptr, *CHASE, shadows=True)
+    chase = rendering.make_renderer(physics.model.ptr, *chase_size, shadows=True)
     onboard = rendering.OnboardCamera(physics)
     try:
         for k, state in enumerate(trajectory["physics_state"]):
@@ -76,15 +82,15 @@ def frames(env, trajectory):
             chase.update_scene(physics.data.ptr, rendering.chase_camera(physics))
             view = chase.render()
             grey = onboard.render()[:, :, 0]
-            panel = np.zeros((CHASE[0], 128 * ONBOARD_SCALE + 16, 3), np.uint8)
-            big = np.kron(grey, np.ones((ONBOARD_SCALE, ONBOARD_SCALE), np.uint8))
-            top = (CHASE[0] - big.shape[0]) // 2
+            panel = np.zeros((chase_size[0], grey.shape[0] * onboard_scale + 16, 3), np.uint8)
+            big = np.kron(grey, np.ones((onboard_scale, onboard_scale), np.uint8))
+            top = (chase_size[0] - big.shape[0]) // 2
             panel[top:top + big.shape[0], 8:8 + big.shape[1]] = big[:, :, None]
             x, y, z = trajectory["position"][k]
             airspeed = float(np.linalg.norm(trajectory["air_velocity"][k]))
             text = [f"t {trajectory['time'][k]:5.2f} s", f"height {z:6.2f} m", f"airspeed {airspeed:5.2f} m/s",
                     f"lateral error {abs(y):5.2f} m"]
-            yield np.concatenate([_overlay(view, text), panel], axis=1)
+            yield np.concatenate([_overlay(view, text) if overlay else view, panel], axis=1)
     finally:
         chase.close()
         onboard.close()

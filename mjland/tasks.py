@@ -70,6 +70,25 @@ class Borders:
     yaw_margin: float = math.radians(15)
 
 
+@dataclasses.dataclass(frozen=True)
+class Perturbation:
+    """Uniform offsets drawn around a start at every reset (the robustness tests of the README).
+
+    position: +- world x, y, z offsets, m; heading_deg: +- heading offset, deg; speed: +- airspeed, m/s.
+    """
+    position: tuple = (3.0, 2.0, 1.0)
+    heading_deg: float = 5.0
+    speed: float = 1.0
+
+    def apply(self, start: Start, rng: np.random.Generator) -> Start:
+        offset = rng.uniform(-1.0, 1.0, size=3) * np.asarray(self.position)
+        return Start(tuple(float(v) for v in np.asarray(start.position) + offset),
+                     start.heading + math.radians(rng.uniform(-self.heading_deg, self.heading_deg)),
+                     start.speed + rng.uniform(-self.speed, self.speed))
+
+
+PERTURBATION = Perturbation()   # "a few metres of position, a few degrees of heading, +-1 m/s"
+
 # The paper's cases (section 5.3) and borders (section 5.2).
 CASE1 = Start((-25.0, 0.0, 12.0), 0.0, 10.0)
 CASE2 = Start((-25.0, -2.0, 12.0), 0.0, 10.0)
@@ -115,9 +134,11 @@ class Landing(base.Task):
     LANDED_SINK_RATE = 1.5       # m/s
 
     def __init__(self, start, borders, wind=None, turbulence_level=None, state=False,
-                 image_pipeline="direct", seed=None, time_limit=TIME_LIMIT, control_timestep=CONTROL_TIMESTEP):
+                 image_pipeline="direct", seed=None, time_limit=TIME_LIMIT, control_timestep=CONTROL_TIMESTEP,
+                 perturbation=None):
         """Args:
           start: a `Start`, or a callable rng -> `Start` drawn at every reset.
+          perturbation: a `Perturbation` applied to every start (from the start stream), or None.
           borders: the `Borders` of the flight area.
           wind: steady wind, world frame (velocity of the air), m/s; default none.
           turbulence_level: None, one of `turbulence.LEVELS` (Dryden, MIL-F-8785C
@@ -133,6 +154,9 @@ class Landing(base.Task):
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise ValueError(f"wind must be 3 finite numbers (world m/s), got {wind!r}")
         self._start = start
+        if perturbation is not None and not isinstance(perturbation, Perturbation):
+            raise ValueError(f"perturbation must be a mjland.tasks.Perturbation or None, got {perturbation!r}")
+        self._perturbation = perturbation
         self.borders = borders
         self._wind = wind
         self._state = state
@@ -150,6 +174,8 @@ class Landing(base.Task):
     # -- episode -----------------------------------------------------------------
     def initialize_episode(self, physics):
         start = self._start(self._start_rng) if callable(self._start) else self._start
+        if self._perturbation is not None:
+            start = self._perturbation.apply(start, self._start_rng)
         self.start = start
         trim = aero.level_trim(start.speed)
         data = physics.named.data
@@ -290,11 +316,11 @@ def flight_state_vector(physics) -> np.ndarray:
 
 
 def _environment(start, borders, control_timestep=CONTROL_TIMESTEP, time_limit=TIME_LIMIT, wind=None,
-                 turbulence=None, state=False, image_pipeline="direct", seed=None):
+                 turbulence=None, state=False, image_pipeline="direct", seed=None, perturbation=None):
     physics = LandingPhysics.from_scene()
     task = Landing(start, borders, wind=wind, turbulence_level=turbulence, state=state,
                    image_pipeline=image_pipeline, seed=seed, time_limit=time_limit,
-                   control_timestep=control_timestep)
+                   control_timestep=control_timestep, perturbation=perturbation)
     return control.Environment(physics, task, time_limit=time_limit, control_timestep=control_timestep)
 
 
@@ -304,7 +330,7 @@ def land_case1(**options):
 
     Args:
       **options: control_timestep, time_limit, wind, turbulence, state,
-        image_pipeline, seed (see `Landing`).
+        image_pipeline, seed, perturbation (see `Landing`).
     """
     return _environment(CASE1, ALIGNED_BORDERS, **options)
 

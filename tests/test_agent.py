@@ -224,3 +224,54 @@ def test_random_shift_moves_images_by_at_most_pad_pixels():
     assert len({tuple(o.tolist()) for o in offsets}) > 4          # different shifts per image
     again = random_shift(images, 6, torch.Generator().manual_seed(0))
     assert torch.equal(shifted, again)
+
+
+def test_shared_encoder_is_trained_by_the_critic_only():
+    """DrQ-v2: actor and critics read one encoder; the actor loss leaves it alone, the critic moves it."""
+    config = preset("paper", **dict(TINY, shared_encoder=True, twin_critics=True))
+    agent = DDPG(config, SPEC, 21)
+    assert all(critic.encoder is agent.actor.encoder for critic in agent.critics)
+    rng = np.random.default_rng(0)
+    batch = agent._tensors(_batch(rng))
+    encoder_before = [p.clone() for p in agent.actor.encoder.parameters()]
+    head_before = [p.clone() for p in agent.actor.head.parameters()]
+    action, q = agent._policy_q(batch, agent._critic_input(batch))
+    agent.actor_optimizer.zero_grad(set_to_none=True)
+    (-q.mean()).backward()
+    assert all(p.grad is None for p in agent.actor.encoder.parameters())   # detached from the actor loss
+    agent.actor_optimizer.step()
+    assert all(torch.equal(a, b) for a, b in zip(encoder_before, agent.actor.encoder.parameters()))
+    assert any(not torch.equal(a, b) for a, b in zip(head_before, agent.actor.head.parameters()))
+    agent.update(_batch(rng))                                                # a critic step moves it
+    assert any(not torch.equal(a, b) for a, b in zip(encoder_before, agent.actor.encoder.parameters()))
+    with pytest.raises(ValueError, match="shared_encoder needs critic_input='image'"):
+        DDPG(preset("fast", **dict(TINY, shared_encoder=True)), SPEC, 21)
+
+
+def test_best_evaluation_policy_and_wall_budget(tmp_path):
+    logdir = tmp_path / "run"
+    trainer = train.train(_settings(steps=10_000, wall_budget_s=0.0), _config(), str(logdir), progress=_quiet)
+    assert trainer.step < 1_000                                # stopped at the first episode end
+    best = ckpt.load_policy_file(str(logdir / "policy_best.pt"))
+    assert best["step"] == trainer.step and best["evaluation"]["eval/return"] == pytest.approx(
+        tuple(trainer.best_eval)[1])
+    assert ckpt.load_policy_file(str(logdir / "policy.pt"))["step"] == trainer.step
+
+
+def test_old_saved_configs_read_with_defaults_for_new_fields():
+    from mjland.agent.config import from_saved
+    saved = dataclasses.asdict(preset("fast"))
+    del saved["shared_encoder"]                                  # written before the field existed
+    saved["conv_channels"] = list(saved["conv_channels"])        # as JSON holds it
+    assert from_saved(saved) == preset("fast")
+    with pytest.raises(ValueError, match="warp_drive"):
+        from_saved(dict(saved, warp_drive=True))
+
+
+def test_resume_records_the_steps_of_each_leg(tmp_path):
+    import json
+    logdir = str(tmp_path / "run")
+    train.train(_settings(steps=30), _config(), logdir, progress=_quiet)
+    train.train(_settings(steps=60), _config(), logdir, resume=True, progress=_quiet)
+    saved = json.load(open(os.path.join(logdir, "flags.json")))
+    assert saved["settings"]["steps"] == 60 and saved["resumes"] == [dict(from_steps=30, to_steps=60)]

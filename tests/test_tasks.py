@@ -185,6 +185,29 @@ def test_random_starts_cover_the_documented_ranges():
     assert {math.copysign(1, s.position[1]) for s in crosswise} == {1.0, -1.0}
 
 
+def test_perturbed_starts_stay_within_the_documented_offsets():
+    from mjland.tasks import CASE3, PERTURBATION
+    env = mjland.load("land_case3", seed=0, state=True, perturbation=PERTURBATION)
+    starts = []
+    for _ in range(60):
+        timestep = env.reset()
+        starts.append(env.task.start)
+        state = timestep.observation["state"]
+        np.testing.assert_allclose(state[:3], env.task.start.position, atol=1e-9)   # flown from there
+    offsets = np.array([np.subtract(s.position, CASE3.position) for s in starts])
+    headings = np.degrees([s.heading - CASE3.heading for s in starts])
+    speeds = np.array([s.speed - CASE3.speed for s in starts])
+    for axis, limit in enumerate(PERTURBATION.position):
+        assert np.all(np.abs(offsets[:, axis]) <= limit) and np.ptp(offsets[:, axis]) > limit   # spread, bounded
+    assert np.all(np.abs(headings) <= PERTURBATION.heading_deg) and np.ptp(headings) > PERTURBATION.heading_deg
+    assert np.all(np.abs(speeds) <= PERTURBATION.speed) and np.ptp(speeds) > PERTURBATION.speed
+    again = mjland.load("land_case3", seed=0, perturbation=PERTURBATION)
+    again.reset()
+    assert again.task.start == starts[0]                          # seeded
+    with pytest.raises(ValueError, match="Perturbation"):
+        mjland.load("land_case1", perturbation=3.0)
+
+
 @pytest.mark.parametrize("action, message", [
     (np.array([0, 0, np.nan, 0, 0, 0.2]), "NaN"),
     (np.array([0, 0, 0, 0, 0, np.inf]), "throttle"),

@@ -84,3 +84,56 @@ def test_viewer_headless_points_to_replay():
     result = _run("mjland.viewer", "--task", "land_case1", env=env)
     assert result.returncode == 2
     assert "needs a display" in result.stderr and "mjland.replay" in result.stderr
+
+
+def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
+    """The README results pipeline on a fake run holding the shipped case-1 policy."""
+    import csv
+    import shutil
+
+    from mjland import results
+    for name, value in dict(POLICIES=tmp_path / "policies", DOCS=tmp_path / "docs", CURVES=tmp_path / "docs" / "curves",
+                            RESULTS_JSON=tmp_path / "docs" / "results.json", README=tmp_path / "README.md").items():
+        monkeypatch.setattr(results, name, str(value))
+    monkeypatch.setattr(results, "CONDITIONS", {"fixed start": (1, False, None), "perturbed starts": (None, True, None)})
+    (tmp_path / "policies").mkdir()
+    run = tmp_path / "runs" / "land_case1-fast-seed0"
+    run.mkdir(parents=True)
+    shutil.copyfile(os.path.join(results.ROOT, "policies", "land_case1.pt"), run / "policy.pt")
+    json.dump(dict(settings=dict(task="land_case1", agent="fast", seed=0, steps=8000, eval_every=4000, turbulence=None),
+                   resumes=[dict(from_steps=4000, to_steps=8000)], versions=dict(machine="test CPU")),
+              open(run / "flags.json", "w"))
+    with open(run / "metrics.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["step", "updates", "wall_s", "name", "value"])
+        for step, wall, landed in ((4000, 50.0, 0.0), (8000, 99.0, 1.0)):
+            writer.writerow([step, step // 2, wall, "train/return", 1.0])
+            for key, value in (("return", 10.0 * landed), ("success_rate", landed), ("final_height", 0.13),
+                               ("lateral_error", None if not landed else 0.02)):
+                writer.writerow([step, step // 2, wall, f"eval/{key}", value])
+
+    written = results.ship(str(run), "land_case1", best=False)
+    summary = open(written[-1]).read()
+    assert "--steps 4000\n" in summary and "--steps 8000 --resume" in summary
+    assert "| 8000 | 99 | 10.0 | 100% | 0.13 | 0.02 |" in summary
+    header, rows = results.load_curve(written[2])
+    assert header == dict(task="land_case1", agent="fast", seed="0") and [r["step"] for r in rows] == [4000, 8000]
+    with pytest.raises(ValueError, match="policy_best.pt"):
+        results.ship(str(run), "land_case1", best=True)
+
+    evaluated = results.evaluate_all(["land_case1"], episodes=2, progress=lambda line: None)
+    cells = evaluated["land_case1"]
+    assert cells["fixed start"]["policy"]["success_rate"] == 1.0           # the shipped policy lands case 1
+    assert cells["fixed start"]["autopilot"]["success_rate"] == 1.0
+    assert cells["perturbed starts"]["policy"]["episodes"] == 2
+
+    with pytest.raises(ValueError, match="no results markers"):
+        open(results.README, "w").write("# readme\n")
+        results.render()
+    open(results.README, "w").write(f"# readme\n\n{results.BEGIN}\nold\n{results.END}\n\nafter\n")
+    results.render()
+    text = open(results.README).read()
+    assert "old" not in text and text.endswith("after\n")
+    assert "| land_case1 | fixed start | 1 | 100% |" in text and "< 0.17 / < 0.04" in text
+    assert "| land_case1-fast-seed0 | fast | 8000 | 99 | 1 of 2 | landed |" in text
+    assert os.path.getsize(tmp_path / "docs" / "learning_curves.png") > 10_000

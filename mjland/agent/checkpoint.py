@@ -9,7 +9,7 @@ import os
 
 import torch
 
-from mjland.agent.config import Config
+from mjland.agent.config import from_saved
 
 CHECKPOINT_FORMAT = "mjland-checkpoint-1"
 POLICY_FORMAT = "mjland-policy-1"
@@ -42,9 +42,11 @@ def load_checkpoint(path: str) -> dict:
     return _load(path, CHECKPOINT_FORMAT)
 
 
-def save_policy(path: str, agent, task: str) -> None:
-    """Writes the actor and what is needed to rebuild it (a few hundred KB)."""
+def save_policy(path: str, agent, task: str, step: int = None, evaluation: dict = None) -> None:
+    """Writes the actor and what is needed to rebuild it (a few hundred KB), with the env step it
+    was taken at and the evaluation that chose it, when given."""
     atomic_torch_save(dict(format=POLICY_FORMAT, task=task, config=dataclasses.asdict(agent.config),
+                           step=step, evaluation=evaluation,
                            minimum=agent.minimum, maximum=agent.maximum,
                            actor={k: v.cpu() for k, v in agent.actor.state_dict().items()}), path)
 
@@ -52,10 +54,8 @@ def save_policy(path: str, agent, task: str) -> None:
 def load_policy_file(path: str) -> dict:
     """The policy dict with `config` as a `Config`, or ValueError naming the file and the mismatch."""
     policy = _load(path, POLICY_FORMAT)
-    fields = {f.name for f in dataclasses.fields(Config)}
-    unknown = sorted(set(policy["config"]) - fields)
-    if unknown:
-        raise ValueError(f"{path}: policy config has fields this mjland does not know: {unknown}")
-    config = {k: tuple(v) if isinstance(v, list) else v for k, v in policy["config"].items()}
-    policy["config"] = dataclasses.replace(Config(), **config)
+    try:
+        policy["config"] = from_saved(policy["config"])
+    except ValueError as error:
+        raise ValueError(f"{path}: policy {error}") from error
     return policy

@@ -27,6 +27,7 @@ class Config:
     actor_hidden: tuple = (200, 200)
     critic_hidden: tuple = (200, 200)
     critic_input: str = "image"         # "image" (paper) or "state" (asymmetric actor-critic)
+    shared_encoder: bool = False        # image critic: one encoder, trained by the critic only (DrQ-v2)
     twin_critics: bool = False
     # DDPG / TD3.
     gamma: float = 0.99
@@ -62,6 +63,16 @@ PRESETS = {
         target_noise=0.2, update_every=2, learning_starts=0, ou_sigma=0.1, demo_episodes=30,
         bc_pretrain_updates=3000, bc_weight=1.0),
 }
+
+
+def from_saved(saved: dict) -> Config:
+    """The Config of a saved dict (checkpoint, policy or flags.json; lists read as tuples). Fields
+    added since it was written take their defaults, which keep the behaviour it was trained with."""
+    fields = {f.name for f in dataclasses.fields(Config)}
+    unknown = sorted(set(saved) - fields)
+    if unknown:
+        raise ValueError(f"config has fields this mjland does not know: {unknown}")
+    return dataclasses.replace(Config(), **{k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()})
 
 
 def preset(name: str, **overrides) -> Config:

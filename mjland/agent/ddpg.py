@@ -1,4 +1,6 @@
-"""The DDPG agent (the paper's Algorithm 1), with the TD3 and asymmetric-critic options of `fast`.
+"""The DDPG agent (the paper's Algorithm 1), with the TD3 and asymmetric-critic options of `fast`
+and a DrQ-v2 style shared image encoder (`shared_encoder`: the critics and the actor read one
+encoder, which only the critic loss, and behaviour cloning, train).
 
 Batches are dicts of numpy arrays as `ImageReplay.sample` returns them: `image`, `next_image`
 (uint8), `state`, `next_state`, `action`, `reward` (n-step sum) and `discount` (gamma^k, 0 after a
@@ -51,6 +53,10 @@ class DDPG:
           seed: seeds the network initialisation, the noise and the augmentation.
         """
         self.config, self.device = config, torch.device(device)
+        if config.critic_input not in ("image", "state"):
+            raise ValueError(f"critic_input must be 'image' or 'state', got {config.critic_input!r}")
+        if config.shared_encoder and config.critic_input != "image":
+            raise ValueError("shared_encoder needs critic_input='image' (it shares the critic's image encoder)")
         torch.manual_seed(seed)
         self.minimum = np.asarray(action_spec.minimum, dtype=np.float32)
         self.maximum = np.asarray(action_spec.maximum, dtype=np.float32)
@@ -70,8 +76,19 @@ class DDPG:
     def _critic(self, state_dim, action_dim):
         if self.config.critic_input == "state":
             return StateCritic(state_dim, self.config.critic_hidden, action_dim)
-        encoder = ConvEncoder(self.config.conv_channels, IMAGE_SIZE, self.config.downsample)
+        encoder = (self.actor.encoder if self.config.shared_encoder else
+                   ConvEncoder(self.config.conv_channels, IMAGE_SIZE, self.config.downsample))
         return ImageCritic(encoder, self.config.critic_hidden, action_dim)
+
+    def _policy_q(self, t: dict, critic_input: torch.Tensor) -> tuple:
+        """(mu(image), Q(input, mu(image))) for the actor loss. With a shared encoder both read its
+        features detached, so the actor loss leaves the encoder to the critic (DrQ-v2)."""
+        if self.config.shared_encoder:
+            features = self.actor.encoder(t["image"]).detach()
+            action = self.actor(None, features=features)
+            return action, self.critics[0](None, action, features=features)
+        action = self.actor(t["image"])
+        return action, self.critics[0](critic_input, action)
 
     # -- acting ------------------------------------------------------------------------
     def act(self, image: np.ndarray, explore: bool) -> np.ndarray:
@@ -133,8 +150,7 @@ class DDPG:
 
         self.updates += 1
         if self.updates % self.config.policy_delay == 0:
-            action = self.actor(t["image"])
-            q = self.critics[0](critic_input, action)
+            action, q = self._policy_q(t, critic_input)
             if demos is not None and self.config.bc_weight:
                 # TD3+BC (Fujimoto and Gu 2021): Q normalised by its mean magnitude, so the
                 # behaviour-cloning weight means the same whatever the scale of the returns.

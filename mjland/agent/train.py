@@ -6,7 +6,9 @@ A run directory (`--logdir`, default runs/<task>-<agent>-seed<seed>) holds:
   events.*          TensorBoard scalars;
   checkpoint.pt     agent, optimisers, noise, RNG states and counters, written atomically at
                     episode ends every --checkpoint_every env steps; replay.npz / demos.npz beside it;
-  policy.pt         the actor when the run ends (`mjland.load_policy(path, env)`).
+  policy.pt         the actor when the run ends (`mjland.load_policy(path, env)`);
+  policy_best.pt    the actor at the best evaluation so far (highest success rate, then return),
+                    as SB3's EvalCallback keeps best_model: training curves of DDPG are noisy.
 `--resume` continues from checkpoint.pt with the same flags (except --steps, which may grow).
 """
 
@@ -26,7 +28,7 @@ from absl import flags
 
 import mjland
 from mjland.agent import checkpoint as ckpt
-from mjland.agent.config import PRESETS, Config, preset
+from mjland.agent.config import PRESETS, Config, preset, from_saved
 from mjland.agent.ddpg import DDPG
 from mjland.agent.replay import ImageReplay
 from mjland.autopilot import Autopilot
@@ -34,7 +36,7 @@ from mjland.evaluate import fly, summarise
 from mjland.sim import turbulence
 from mjland.tasks import STATE_SIZE
 
-RESUMABLE_CHANGES = {"steps", "device"}   # settings a resumed run may change
+RESUMABLE_CHANGES = {"steps", "device", "wall_budget_s"}   # settings a resumed run may change
 
 
 def define_flags(flag_values=flags.FLAGS):
@@ -51,6 +53,8 @@ def define_flags(flag_values=flags.FLAGS):
     flags.DEFINE_integer("eval_every", 5_000, "Env steps between noise-free evaluations.", lower_bound=1, **define)
     flags.DEFINE_integer("eval_episodes", 5, "Episodes per evaluation.", lower_bound=1, **define)
     flags.DEFINE_integer("checkpoint_every", 5_000, "Env steps between checkpoints.", lower_bound=1, **define)
+    flags.DEFINE_float("wall_budget_s", None, "Also stop at the first episode end after this many seconds of "
+                       "wall-clock (counted from the start of the run, warm start included).", **define)
     flags.DEFINE_string("turbulence", None, "Train under turbulence: light, moderate, severe or W20 in m/s.",
                         **define)
     for field in dataclasses.fields(Config):   # every agent option is a flag overriding the preset
@@ -82,7 +86,15 @@ def agent_overrides(values) -> dict:
 def versions() -> dict:
     names = ("mjland", "torch", "mujoco", "dm-control", "numpy")
     return dict({n: metadata.version(n) for n in names}, python=platform.python_version(),
-                machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs")
+                machine=f"{_cpu_model()}, {os.cpu_count()} CPUs", cuda=torch.cuda.is_available())
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine()
 
 
 class Logger:
@@ -156,6 +168,7 @@ class RunSettings:
     eval_episodes: int = 5
     checkpoint_every: int = 5_000
     turbulence: str = None
+    wall_budget_s: float = None
 
 
 class Trainer:
@@ -175,6 +188,7 @@ class Trainer:
         self.wall_offset = 0.0
         self.next_eval, self.next_checkpoint = settings.eval_every, settings.checkpoint_every
         self.replay_file = None
+        self.best_eval = None      # (success rate, return) of the best evaluation so far
         self.recent = []   # (return, landed) of recent training episodes
         if resume:
             self._restore()
@@ -182,6 +196,7 @@ class Trainer:
             self.replay = ImageReplay(self.config.replay_capacity, state_dim=STATE_SIZE)
             self.demos = ImageReplay(max(1, self.config.demo_episodes * 600), state_dim=STATE_SIZE) \
                 if self.config.demo_episodes else None
+        self.started = time.time() - self.wall_offset   # the wall clock includes the warm start
 
     # -- persistence -------------------------------------------------------------------
     def _paths(self):
@@ -201,7 +216,7 @@ class Trainer:
             format=ckpt.CHECKPOINT_FORMAT, agent=self.agent.state_dict(), step=self.step, episodes=self.episodes,
             wall=wall, recent=self.recent, rng=self.rng.bit_generator.state, torch_rng=torch.get_rng_state(),
             env_rng=self.env.task.rng_state(), eval_rng=self.eval_env.task.rng_state(),
-            next_eval=self.next_eval, next_checkpoint=self.next_checkpoint,
+            next_eval=self.next_eval, next_checkpoint=self.next_checkpoint, best_eval=self.best_eval,
             replay_file=self.replay_file, config=dataclasses.asdict(self.config)), path)
         if old and old != self.replay_file:
             os.remove(os.path.join(self.logdir, old))
@@ -209,9 +224,10 @@ class Trainer:
     def _restore(self) -> None:
         path, _, demos_path = self._paths()
         state = ckpt.load_checkpoint(path)
-        if state["config"] != dataclasses.asdict(self.config):
+        saved_config = dataclasses.asdict(from_saved(state["config"]))
+        if saved_config != dataclasses.asdict(self.config):
             raise ValueError(f"{path}: saved agent config differs from this run's: "
-                             f"{_differences(state['config'], dataclasses.asdict(self.config))}")
+                             f"{_differences(saved_config, dataclasses.asdict(self.config))}")
         try:
             self.agent.load_state_dict(state["agent"])
         except (KeyError, RuntimeError) as error:
@@ -222,6 +238,7 @@ class Trainer:
         self.demos = ImageReplay.load(demos_path) if self.config.demo_episodes else None
         self.step, self.episodes, self.wall_offset = state["step"], state["episodes"], state["wall"]
         self.recent = state["recent"]
+        self.best_eval = state.get("best_eval")   # absent in checkpoints written before it existed
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
         self.env.task.set_rng_state(state["env_rng"])
@@ -239,10 +256,11 @@ class Trainer:
                 logger.log(0, 0, 0.0, {"losses/behaviour_cloning": loss})
 
     def run(self, total_steps: int, logger, progress) -> None:
-        config, agent = self.config, self.agent
-        start = time.time() - self.wall_offset
+        config, agent, start = self.config, self.agent, self.started
         demo_batch = config.batch_size // 4 if self.demos is not None else 0
-        while self.step < total_steps:
+        budget = self.settings.wall_budget_s
+        out_of_time = False
+        while self.step < total_steps and not out_of_time:
             timestep, episode_return = self.env.reset(), 0.0
             agent.noise.reset()
             self.replay.add_first(timestep.observation["image"], timestep.observation["state"])
@@ -262,6 +280,7 @@ class Trainer:
             outcome = self.env.task.outcome
             self.recent = (self.recent + [(episode_return, outcome["landed"])])[-20:]
             wall = time.time() - start
+            out_of_time = budget is not None and wall >= budget
             logger.log(self.step, agent.updates, wall, {
                 "train/return": episode_return, "train/landed": float(outcome["landed"]),
                 "train/success_rate_20": np.mean([landed for _, landed in self.recent]),
@@ -270,14 +289,23 @@ class Trainer:
                 "train/env_steps_per_s": self.step / max(wall, 1e-9), "train/updates_per_s": agent.updates / max(wall, 1e-9),
                 "replay/size": len(self.replay)})
             progress(self.step, total_steps, wall, agent.updates, self.recent)
-            if self.step >= self.next_eval or self.step >= total_steps:
-                logger.log(self.step, agent.updates, wall, evaluate(self.eval_env, agent, self.settings.eval_episodes))
+            if self.step >= self.next_eval or self.step >= total_steps or out_of_time:
+                scalars = evaluate(self.eval_env, agent, self.settings.eval_episodes)
+                logger.log(self.step, agent.updates, wall, scalars)
+                self._keep_if_best(scalars)
                 self.next_eval = (self.step // self.settings.eval_every + 1) * self.settings.eval_every
             if self.step >= self.next_checkpoint:
                 self.next_checkpoint = (self.step // self.settings.checkpoint_every + 1) * self.settings.checkpoint_every
                 self.save(wall)
         if self.replay_file != f"replay-{self.step}.npz":   # not saved at this step already
             self.save(time.time() - start)
+
+    def _keep_if_best(self, scalars: dict) -> None:
+        score = (scalars["eval/success_rate"], scalars["eval/return"])
+        if self.best_eval is None or score > tuple(self.best_eval):
+            self.best_eval = score
+            ckpt.save_policy(os.path.join(self.logdir, "policy_best.pt"), self.agent, self.settings.task,
+                             step=self.step, evaluation=scalars)
 
     def _update(self, logger, start, demo_batch) -> None:
         config = self.config
@@ -319,18 +347,29 @@ def prepare_logdir(logdir: str, settings: RunSettings, config: Config, resume: b
             raise ValueError(f"--resume: {logdir} holds no run (no flags.json)")
         saved = json.load(open(flags_path))
         now = dict(dataclasses.asdict(settings), **{f"agent.{k}": v for k, v in _jsonable(config).items()})
-        before = dict(saved["settings"], **{f"agent.{k}": v for k, v in saved["config"].items()})
+        before = dict(saved["settings"], **{f"agent.{k}": v for k, v in
+                                            _jsonable(from_saved(saved["config"])).items()})
         changed = {k for k in set(now) | set(before) if now.get(k) != before.get(k)} - RESUMABLE_CHANGES
         if changed:
             raise ValueError(f"--resume: flags differ from the run in {logdir}: "
                              + _differences({k: before.get(k) for k in changed}, {k: now.get(k) for k in changed}))
+        # The record keeps the steps asked for first and those of every resume.
+        saved.setdefault("resumes", []).append(dict(from_steps=saved["settings"]["steps"], to_steps=settings.steps))
+        saved["settings"].update(steps=settings.steps, device=settings.device)
+        _atomic_json(saved, flags_path)
     elif os.path.exists(os.path.join(logdir, "checkpoint.pt")):
         raise ValueError(f"{logdir} already holds a run: pass --resume to continue it or choose another --logdir")
     os.makedirs(logdir, exist_ok=True)
     if not resume:
-        json.dump(dict(settings=dataclasses.asdict(settings), config=_jsonable(config), versions=versions(),
-                       replay_bytes_per_transition=ImageReplay.required_bytes(1, state_dim=STATE_SIZE)),
-                  open(flags_path, "w"), indent=2)
+        _atomic_json(dict(settings=dataclasses.asdict(settings), config=_jsonable(config), versions=versions(),
+                          replay_bytes_per_transition=ImageReplay.required_bytes(1, state_dim=STATE_SIZE)),
+                     flags_path)
+
+
+def _atomic_json(obj, path: str) -> None:
+    with open(f"{path}.tmp", "w") as f:
+        json.dump(obj, f, indent=2)
+    os.replace(f"{path}.tmp", path)
 
 
 def _jsonable(config: Config) -> dict:
@@ -350,7 +389,7 @@ def train(settings: RunSettings, config: Config, logdir: str, resume: bool = Fal
         trainer.run(settings.steps, logger, progress)
     finally:
         logger.close()
-    ckpt.save_policy(os.path.join(logdir, "policy.pt"), trainer.agent, settings.task)
+    ckpt.save_policy(os.path.join(logdir, "policy.pt"), trainer.agent, settings.task, step=trainer.step)
     return trainer
 
 

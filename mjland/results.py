@@ -1,0 +1,322 @@
+"""The README's results section, generated: ship a trained policy, evaluate, plot, animate.
+
+    python -m mjland.results ship --run runs/land_case3-fast-seed0 --name land_case3 [--best]
+    python -m mjland.results curve --run runs/land_case1-paper-seed0
+    python -m mjland.results evaluate [--tasks land_case1,land_case2] [--episodes 100]
+    python -m mjland.results render
+    python -m mjland.results gif
+
+`ship` copies a run's policy into policies/ with its flags, its evaluation curve (docs/curves/) and a
+summary (policies/<name>.md). `curve` keeps only the curve (a run that is not shipped, e.g. the
+`paper` preset). `evaluate` flies every shipped policy and the autopilot on the same seeded starts,
+under each CONDITION, into docs/results.json (tasks not named keep their earlier results). `render`
+writes docs/learning_curves.png and the results section of README.md from those files. `gif` makes
+docs/landings.gif: one landing per task by its shipped policy.
+"""
+
+import csv
+import json
+import os
+import shutil
+
+import numpy as np
+from absl import app, flags
+
+from mjland import evaluate as evaluation
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+POLICIES = os.path.join(ROOT, "policies")
+DOCS = os.path.join(ROOT, "docs")
+CURVES = os.path.join(DOCS, "curves")
+RESULTS_JSON = os.path.join(DOCS, "results.json")
+README = os.path.join(ROOT, "README.md")
+BEGIN, END = "<!-- results:begin (python -m mjland.results render) -->", "<!-- results:end -->"
+
+TASKS = ("land_case1", "land_case2", "land_case3", "land_random")
+# The paper's section 5.3-5.4, one run per case on its fixed start: final height, lateral error (m).
+PAPER = dict(land_case1=(0.17, 0.04), land_case2=(0.18, 0.5), land_case3=(0.17, 0.3))
+# name: (episodes or None for `--episodes`, perturbed starts, turbulence level). land_random draws its
+# own starts, so it flies only the seeded conditions and is never perturbed.
+CONDITIONS = {
+    "fixed start": (1, False, None),
+    "perturbed starts": (None, True, None),
+    "perturbed, light turbulence": (None, True, "light"),
+    "perturbed, moderate turbulence": (None, True, "moderate"),
+}
+CURVE_KEYS = ("return", "success_rate", "paper_criterion_rate", "final_height", "lateral_error",
+              "heading_error_deg", "sink_rate")
+
+
+def policy_path(task: str) -> str:
+    return os.path.join(POLICIES, f"{task}.pt")
+
+
+# -- curves and shipping ----------------------------------------------------------------------
+def read_curve(run: str) -> list:
+    """The run's noise-free evaluations from its metrics.csv: one dict per evaluation, by env step."""
+    rows = {}
+    with open(os.path.join(run, "metrics.csv")) as f:
+        for record in csv.DictReader(f):
+            if record["name"].startswith("eval/"):
+                row = rows.setdefault(int(record["step"]), dict(step=int(record["step"]),
+                                                                 wall_s=float(record["wall_s"])))
+                row[record["name"][5:]] = float(record["value"]) if record["value"] not in ("", "None") else None
+    if not rows:
+        raise ValueError(f"{run}/metrics.csv holds no evaluations (eval/* rows)")
+    return [rows[step] for step in sorted(rows)]
+
+
+def write_curve(run: str) -> str:
+    """Copies the run's evaluation curve to docs/curves/<run name>.csv with its settings; returns the path."""
+    settings = json.load(open(os.path.join(run, "flags.json")))["settings"]
+    os.makedirs(CURVES, exist_ok=True)
+    path = os.path.join(CURVES, f"{os.path.basename(os.path.normpath(run))}.csv")
+    with open(path, "w", newline="") as f:
+        f.write(f"# task={settings['task']} agent={settings['agent']} seed={settings['seed']}\n")
+        writer = csv.DictWriter(f, ["step", "wall_s", *CURVE_KEYS], extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(read_curve(run))
+    return path
+
+
+def load_curve(path: str) -> tuple:
+    """(label fields, rows) of a docs/curves file."""
+    with open(path) as f:
+        header = dict(item.split("=") for item in f.readline()[1:].split())
+        rows = [{k: float(v) if v not in ("", "None") else None for k, v in row.items()} for row in csv.DictReader(f)]
+    return header, rows
+
+
+def train_commands(flags_json: dict) -> list:
+    """The train.py command lines of a run: the first, then one per `--resume` (train.py records them)."""
+    settings, resumes = flags_json["settings"], flags_json.get("resumes", [])
+    first = resumes[0]["from_steps"] if resumes else settings["steps"]
+    parts = [f"python train.py --task {settings['task']} --agent {settings['agent']} --seed {settings['seed']}",
+             f"--eval_every {settings['eval_every']}"]
+    if settings.get("turbulence"):
+        parts.append(f"--turbulence {settings['turbulence']}")
+    base = " ".join(parts)
+    return [f"{base} --steps {first}"] + [f"{base} --steps {r['to_steps']} --resume" for r in resumes]
+
+
+def ship(run: str, name: str, best: bool) -> list:
+    """Copies the run's policy (final, or the best evaluation's) into policies/ with its flags, curve
+    and a summary; returns the files written."""
+    import torch
+    source = os.path.join(run, "policy_best.pt" if best else "policy.pt")
+    if not os.path.exists(source):
+        raise ValueError(f"{source}: no such file (has the run finished{' an evaluation' if best else ''}?)")
+    flags_json = json.load(open(os.path.join(run, "flags.json")))
+    policy = torch.load(source, map_location="cpu", weights_only=False)
+    curve = read_curve(run)
+    target = policy_path(name)
+    shutil.copyfile(source, target)
+    shutil.copyfile(os.path.join(run, "flags.json"), os.path.join(POLICIES, f"{name}.flags.json"))
+    curve_path = write_curve(run)
+    chosen = (f"the actor of the best noise-free evaluation (env step {policy.get('step')}: highest success "
+              "rate, then return; `policy_best.pt`)" if best else f"the final actor (env step {curve[-1]['step']})")
+    lines = [f"# policies/{name}.pt", "",
+             f"Image-only actor (the `{flags_json['settings']['agent']}` preset) trained on "
+             f"`{flags_json['settings']['task']}`, seed {flags_json['settings']['seed']}, on "
+             f"{flags_json['versions'].get('machine', 'this machine')}.", "",
+             "Commands (a `--resume` continues the run from its last checkpoint; resumes are exact):", "", "```sh",
+             *train_commands(flags_json),
+             f"cp {os.path.relpath(source, ROOT)} policies/{name}.pt", "```", "",
+             f"Shipped: {chosen}. Wall-clock: {curve[-1]['wall_s']:.0f} s of training for "
+             f"{curve[-1]['step']} env steps. `{name}.flags.json` is the run's flags.json (settings, agent config, "
+             f"library versions); the evaluation curve is `docs/curves/{os.path.basename(curve_path)}`.", "",
+             "Noise-free evaluations during training (from the run's metrics.csv):", "",
+             "| env steps | wall s | return | landed | final height m | lateral error m | heading deg | sink m/s |",
+             "|---|---|---|---|---|---|---|---|"]
+    for row in curve:
+        cells = [f"{row['step']}", f"{row['wall_s']:.0f}", f"{row['return']:.1f}", f"{row['success_rate']:.0%}"]
+        cells += ["-" if row.get(k) is None else f"{row[k]:.3g}"
+                  for k in ("final_height", "lateral_error", "heading_error_deg", "sink_rate")]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", f"Check it: `python -m mjland.evaluate --task {flags_json['settings']['task']} "
+              f"--policy policies/{name}.pt --episodes 1`", ""]
+    summary = os.path.join(POLICIES, f"{name}.md")
+    with open(summary, "w") as f:
+        f.write("\n".join(lines))
+    return [target, os.path.join(POLICIES, f"{name}.flags.json"), curve_path, summary]
+
+
+# -- evaluation --------------------------------------------------------------------------------
+def evaluate_all(tasks, episodes: int, seed: int = 0, progress=print) -> dict:
+    """Flies each task's shipped policy and the autopilot under every condition; merges the
+    summaries into docs/results.json and returns its contents."""
+    results = json.load(open(RESULTS_JSON)) if os.path.exists(RESULTS_JSON) else {}
+    for task in tasks:
+        if not os.path.exists(policy_path(task)):
+            raise ValueError(f"{policy_path(task)}: no shipped policy for {task}")
+        results[task] = {}
+        for condition, (count, perturb, level) in CONDITIONS.items():
+            if task == "land_random" and count == 1:
+                continue
+            perturb = perturb and task != "land_random"
+            for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot")):
+                result = evaluation.evaluate(task, spec, count or episodes, seed, turbulence_level=level,
+                                             perturb=perturb)
+                results[task].setdefault(condition, {})[label] = result["summary"]
+                progress(f"{task} | {condition} | {label}: landed {result['summary']['success_rate']:.0%}")
+    os.makedirs(DOCS, exist_ok=True)
+    with open(RESULTS_JSON, "w") as f:
+        json.dump(dict(sorted(results.items()), episodes_seed=seed), f, indent=1)
+    return results
+
+
+# -- rendering ---------------------------------------------------------------------------------
+def _cell(summary: dict) -> list:
+    def metric(key):
+        s = summary[key]
+        return "-" if s is None else f"{s['mean']:.3f} / {s['worst']:.2f}"
+    return [f"{summary['success_rate']:.0%}", f"{summary['paper_criterion_rate']:.0%}",
+            metric("final_height"), metric("lateral_error")]
+
+
+def results_table(results: dict) -> str:
+    header = ("| task | starts | episodes | policy landed | policy paper crit. | policy final height m (mean / worst) "
+              "| policy lateral m (mean / worst) | autopilot landed | autopilot paper crit. | autopilot final height m "
+              "| autopilot lateral m | paper: final height / lateral m |")
+    lines = [header, "|" + "---|" * (header.count("|") - 1)]
+    for task in TASKS:
+        for condition, cells in results.get(task, {}).items():
+            paper = PAPER.get(task) if condition == "fixed start" else None
+            row = [task, condition, str(cells["policy"]["episodes"]), *_cell(cells["policy"]),
+                   *_cell(cells["autopilot"]), f"< {paper[0]} / < {paper[1]}" if paper else ""]
+            lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def plot_curves(path: str) -> list:
+    """Success rate and return against env steps and wall-clock for every docs/curves file."""
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+    files = sorted(f for f in os.listdir(CURVES) if f.endswith(".csv"))
+    figure, axes = plt.subplots(2, 2, figsize=(12, 7))
+    for name in files:
+        header, rows = load_curve(os.path.join(CURVES, name))
+        label = f"{header['task']} ({header['agent']})"
+        style = "--" if header["agent"] == "paper" else "-"
+        for column, x_key in enumerate(("step", "wall_s")):
+            x = [row[x_key] for row in rows]
+            axes[0, column].plot(x, [row["success_rate"] for row in rows], style, marker=".", label=label)
+            axes[1, column].plot(x, [row["return"] for row in rows], style, marker=".", label=label)
+    for column, xlabel in enumerate(("env steps", "wall-clock s (2-core CPU)")):
+        axes[0, column].set(xlabel=xlabel, ylabel="landed (noise-free evaluation)")
+        axes[1, column].set(xlabel=xlabel, ylabel="evaluation return")
+    axes[0, 0].legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=80)
+    plt.close(figure)
+    return files
+
+
+def training_table() -> str:
+    lines = ["| run | preset | env steps | wall-clock s | evaluations landed | last evaluation |",
+             "|---|---|---|---|---|---|"]
+    for name in sorted(f for f in os.listdir(CURVES) if f.endswith(".csv")):
+        header, rows = load_curve(os.path.join(CURVES, name))
+        last = rows[-1]
+        final = ("landed" if last["success_rate"] else
+                 f"not landed: final height {last['final_height']:.2f} m" + (
+                     f", lateral {last['lateral_error']:.2f} m" if last["lateral_error"] is not None else ""))
+        landed = sum(row["success_rate"] > 0 for row in rows)
+        lines.append(f"| {name[:-4]} | {header['agent']} | {int(last['step'])} | {last['wall_s']:.0f} | "
+                     f"{landed} of {len(rows)} | {final} |")
+    return "\n".join(lines)
+
+
+def render() -> str:
+    """Writes docs/learning_curves.png and the README's results section; returns the section."""
+    results = json.load(open(RESULTS_JSON))
+    plot_curves(os.path.join(DOCS, "learning_curves.png"))
+    section = "\n".join([
+        BEGIN, "",
+        f"Every start is seeded (seed {results['episodes_seed']}); policy and autopilot fly the same starts. "
+        "Perturbed starts: `mjland.tasks.PERTURBATION` around the case's own start (+-3 m in x, +-2 m in y, "
+        "+-1 m in z, +-5 deg of heading, +-1 m/s). land_random draws its own starts. `landed` is the outcome "
+        "dict's (on the runway, lateral <= 0.5 m, heading <= 10 deg, roll <= 10 deg, sink <= 1.5 m/s); "
+        "\"paper crit.\" is the paper's final height < 0.2 m and lateral error < 0.5 m.", "",
+        results_table({k: v for k, v in results.items() if k in TASKS}), "",
+        "Training runs (noise-free evaluations during training; curves in docs/curves/):", "",
+        training_table(), "",
+        "![learning curves](docs/learning_curves.png)", "",
+        "![one landing per task](docs/landings.gif)", "",
+        END])
+    text = open(README).read()
+    if BEGIN not in text or END not in text:
+        raise ValueError(f"{README}: no results markers ({BEGIN} ... {END}) to replace")
+    head, rest = text.split(BEGIN, 1)
+    with open(README, "w") as f:
+        f.write(head + section + rest.split(END, 1)[1])
+    return section
+
+
+def landings_gif(path: str, seed: int = 0) -> int:
+    """A GIF of one landing per task, two tiles a row, each flown by its shipped policy; returns the
+    frame count."""
+    import mjland
+    from PIL import Image, ImageDraw
+    from mjland import replay
+    tiles = []
+    for task in [t for t in TASKS if os.path.exists(policy_path(t))]:
+        env = mjland.load(task, seed=seed)
+        trajectory = replay.record(env, mjland.load_policy(policy_path(task), env))
+        frames = []
+        for k, frame in enumerate(replay.frames(env, trajectory, chase_size=(180, 240), onboard_scale=1,
+                                                      overlay=False)):
+            if k % replay.GIF_EVERY == 0:
+                image = Image.fromarray(frame)
+                ImageDraw.Draw(image).text((250, 8), task, fill=(255, 255, 255))
+                frames.append(np.asarray(image))
+        tiles.append(frames)
+    length = max(len(t) for t in tiles)
+    tiles = [t + [t[-1]] * (length - len(t)) for t in tiles]   # hold each last frame
+    if len(tiles) % 2:
+        tiles.append([np.zeros_like(tiles[0][0])] * length)
+    grid = [np.concatenate([np.concatenate(step[i:i + 2], axis=1) for i in range(0, len(step), 2)], axis=0)
+            for step in zip(*tiles)]
+    images = [Image.fromarray(frame).quantize(48) for frame in grid]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 * replay.GIF_EVERY / replay.FPS),
+                   loop=0, optimize=True)
+    return length
+
+
+def main(argv):
+    if len(argv) != 2 or argv[1] not in ("ship", "curve", "evaluate", "render", "gif"):
+        raise app.UsageError("usage: python -m mjland.results ship|curve|evaluate|render|gif [flags]")
+    options = flags.FLAGS
+    command = argv[1]
+    if command in ("ship", "curve") and not options.run:
+        raise app.UsageError(f"{command} needs --run <run directory>")
+    if command == "ship":
+        if not options.name:
+            raise app.UsageError("ship needs --name (e.g. land_case1)")
+        for path in ship(options.run, options.name, options.best):
+            print(f"wrote {os.path.relpath(path, ROOT)}")
+    elif command == "curve":
+        print(f"wrote {os.path.relpath(write_curve(options.run), ROOT)}")
+    elif command == "evaluate":
+        tasks = options.tasks.split(",") if options.tasks else [t for t in TASKS if os.path.exists(policy_path(t))]
+        unknown = sorted(set(tasks) - set(TASKS))
+        if unknown:
+            raise ValueError(f"--tasks: unknown {unknown}; valid: {', '.join(TASKS)}")
+        evaluate_all(tasks, options.episodes, options.seed)
+        print(f"wrote {os.path.relpath(RESULTS_JSON, ROOT)}")
+    elif command == "render":
+        print(render())
+    else:
+        frames = landings_gif(os.path.join(DOCS, "landings.gif"), options.seed)
+        print(f"wrote docs/landings.gif ({frames} frames)")
+
+
+if __name__ == "__main__":
+    flags.DEFINE_string("run", None, "Run directory (ship, curve).")
+    flags.DEFINE_string("name", None, "Name of the shipped policy (ship): policies/<name>.pt.")
+    flags.DEFINE_bool("best", False, "Ship the best evaluation's actor (policy_best.pt), not the final one.")
+    flags.DEFINE_string("tasks", None, "Comma-separated tasks to evaluate (default: every shipped policy).")
+    flags.DEFINE_integer("episodes", 100, "Episodes per seeded condition (evaluate).", lower_bound=1)
+    flags.DEFINE_integer("seed", 0, "Seed of the evaluation starts and turbulence (evaluate, gif).")
+    app.run(main)
