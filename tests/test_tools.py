@@ -137,3 +137,38 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     assert "| land_case1 | fixed start | 1 | 100% |" in text and "< 0.17 / < 0.04" in text
     assert "| land_case1-fast-seed0 | fast | 8000 | 99 | 1 of 2 | landed |" in text
     assert os.path.getsize(tmp_path / "docs" / "learning_curves.png") > 10_000
+
+
+def test_ablation_variants_are_valid_train_commands(tmp_path):
+    """Every variant's command line parses with train.py's flags into the config it describes."""
+    from absl import flags
+
+    from mjland import ablation
+    from mjland.agent import train
+    from mjland.agent.config import preset
+    for name, (agent, overrides, _) in ablation.VARIANTS.items():
+        values = flags.FlagValues()
+        train.define_flags(values)
+        args = ablation.command("land_case1", name, 0, 60.0, 1000)
+        assert args[1:3] == ["-m", "mjland.agent.train"]
+        values(["train"] + args[3:])
+        assert preset(values.agent, **train.agent_overrides(values)) == preset(agent, **overrides)
+        assert values.wall_budget_s == 60.0 and values.logdir.endswith(f"land_case1-{name}-seed0")
+
+
+def test_ablation_summary_of_a_run(tmp_path):
+    import csv
+
+    from mjland import ablation
+    with open(tmp_path / "metrics.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["step", "updates", "wall_s", "name", "value"])
+        for step, wall, ret, landed, lateral in ((2000, 40, 5.0, 0, None), (4000, 80, 90.0, 0, 0.9),
+                                                 (6000, 120, 130.0, 1, 0.1), (8000, 160, 60.0, 0, 2.0)):
+            for key, value in (("return", ret), ("success_rate", landed), ("final_height", 0.15),
+                               ("lateral_error", lateral)):
+                writer.writerow([step, step // 2, wall, f"eval/{key}", value])
+    s = ablation.summarise_run(str(tmp_path))
+    assert s == dict(steps=8000, wall_s=160, updates=4000, evaluations=4, landed=1, first_landing_s=120,
+                     paper_criterion=1, best_return=130.0, last3_return=pytest.approx((90 + 130 + 60) / 3),
+                     best_lateral=0.1)

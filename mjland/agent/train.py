@@ -407,3 +407,9 @@ def main(argv):
         return 1
     print(f"wrote {os.path.join(logdir, 'policy.pt')}")
     return 0
+
+
+if __name__ == "__main__":   # python -m mjland.agent.train, the same as the top-level train.py
+    from absl import app
+    define_flags()
+    app.run(main)

@@ -1,0 +1,138 @@
+"""Each agent option's effect, measured: every variant trains on the same task and seed for the same
+wall-clock budget, then the runs' noise-free evaluations are tabulated.
+
+    python -m mjland.ablation --task land_case1 --budget_s 420 --parallel 2    # train, then tabulate
+    python -m mjland.ablation --task land_case1 --table_only                   # tabulate existing runs
+
+Runs go to runs/ablation/<task>-<variant>-seed<seed> (their replay files are deleted afterwards: only
+metrics.csv and flags.json are needed); the table goes to docs/ablation.md. With --parallel 2 two runs
+share the machine at a time, each with one torch thread, so every variant sees the same conditions.
+"""
+
+import csv
+import glob
+import os
+import subprocess
+import sys
+
+from absl import app, flags
+
+from mjland.results import DOCS, ROOT, read_curve
+
+# name: (preset, overrides, what it measures). Leave-one-out from `fast`, plus the two options that
+# `fast` does not use (random shift, a DrQ-v2 shared encoder with an image critic), plus `paper`.
+VARIANTS = {
+    "paper": ("paper", {}, "the paper's DDPG: image critic, 1 update per step, no demonstrations"),
+    "fast": ("fast", {}, "the fast preset (config.py)"),
+    "image_critic": ("fast", dict(critic_input="image"), "fast with an image critic (own encoder), not the state critic"),
+    "shared_encoder": ("fast", dict(critic_input="image", shared_encoder=True),
+                       "fast with an image critic whose encoder the actor shares (DrQ-v2)"),
+    "no_td3": ("fast", dict(twin_critics=False, target_noise=0.0, policy_delay=1),
+               "fast without twin critics, target smoothing and delayed actor updates"),
+    "one_step": ("fast", dict(n_step=1), "fast with 1-step instead of 3-step returns"),
+    "full_resolution": ("fast", dict(downsample=1), "fast with the actor on 128x128, not 64x64"),
+    "no_demos": ("fast", dict(demo_episodes=0, bc_pretrain_updates=0, bc_weight=0.0),
+                 "fast without autopilot demonstrations and behaviour cloning"),
+    "update_every_step": ("fast", dict(update_every=1), "fast with one update per env step, not per 2"),
+    "random_shift": ("fast", dict(augment_pad=4), "fast plus random-shift augmentation (4 px)"),
+}
+
+
+def run_dir(task: str, name: str, seed: int) -> str:
+    return os.path.join(ROOT, "runs", "ablation", f"{task}-{name}-seed{seed}")
+
+
+def command(task: str, name: str, seed: int, budget_s: float, eval_every: int) -> list:
+    agent, overrides, _ = VARIANTS[name]
+    args = [sys.executable, "-m", "mjland.agent.train", f"--task={task}", f"--agent={agent}", f"--seed={seed}",
+            "--steps=100000000", f"--wall_budget_s={budget_s}", f"--eval_every={eval_every}", "--eval_episodes=1",
+            "--checkpoint_every=100000000", f"--logdir={run_dir(task, name, seed)}"]
+    for key, value in overrides.items():
+        args.append(f"--{key}={str(value).lower() if isinstance(value, bool) else value}")
+    return args
+
+
+def train_variants(names, task: str, seed: int, budget_s: float, eval_every: int, parallel: int) -> None:
+    """Trains the variants, `parallel` at a time (one torch thread each when more than one)."""
+    environment = dict(os.environ, OMP_NUM_THREADS="1") if parallel > 1 else dict(os.environ)
+    pending = list(names)
+    while pending:
+        batch, pending = pending[:parallel], pending[parallel:]
+        processes = []
+        for name in batch:
+            os.makedirs(os.path.dirname(run_dir(task, name, seed)), exist_ok=True)
+            log = open(f"{run_dir(task, name, seed)}.log", "w")
+            processes.append((name, subprocess.Popen(command(task, name, seed, budget_s, eval_every), stdout=log,
+                                                     stderr=subprocess.STDOUT, env=environment), log))
+        for name, process, log in processes:
+            if process.wait() != 0:
+                raise RuntimeError(f"variant {name} failed (exit {process.returncode}); see {log.name}")
+            log.close()
+            for replay in glob.glob(os.path.join(run_dir(task, name, seed), "*.npz")):
+                os.remove(replay)
+
+
+def summarise_run(path: str) -> dict:
+    """Env steps, wall-clock and evaluation statistics of one run."""
+    curve = read_curve(path)
+    updates = 0
+    with open(os.path.join(path, "metrics.csv")) as f:
+        for record in csv.DictReader(f):
+            updates = max(updates, int(record["updates"]))
+    last = curve[-3:]
+    touchdowns = [row for row in curve if row.get("lateral_error") is not None]
+    first_landing = next((row for row in curve if row["success_rate"] > 0), None)
+    return dict(steps=curve[-1]["step"], wall_s=curve[-1]["wall_s"], updates=updates, evaluations=len(curve),
+                landed=sum(row["success_rate"] > 0 for row in curve),
+                first_landing_s=first_landing["wall_s"] if first_landing else None,
+                paper_criterion=sum(row["final_height"] < 0.2 and row["lateral_error"] < 0.5 for row in touchdowns),
+                best_return=max(row["return"] for row in curve),
+                last3_return=sum(row["return"] for row in last) / len(last),
+                best_lateral=min((row["lateral_error"] for row in touchdowns), default=None))
+
+
+def table(task: str, seed: int, budget_s: float, names) -> str:
+    header = ("| variant | what it changes | env steps | updates | evaluations | landed | paper criterion | "
+              "first landing s | best return | mean return, last 3 | best lateral error m |")
+    lines = [f"Task {task}, seed {seed}, {budget_s:.0f} s of wall-clock per variant (warm start included), "
+             f"noise-free evaluations every few thousand env steps; `python -m mjland.ablation --task {task} "
+             f"--budget_s {budget_s:.0f}`.", "", header, "|" + "---|" * (header.count("|") - 1)]
+    for name in names:
+        path = run_dir(task, name, seed)
+        if not os.path.exists(os.path.join(path, "metrics.csv")):
+            continue
+        s = summarise_run(path)
+        cells = [name, VARIANTS[name][2], str(s["steps"]), str(s["updates"]), str(s["evaluations"]),
+                 str(s["landed"]), str(s["paper_criterion"]),
+                 "-" if s["first_landing_s"] is None else f"{s['first_landing_s']:.0f}",
+                 f"{s['best_return']:.1f}", f"{s['last3_return']:.1f}",
+                 "-" if s["best_lateral"] is None else f"{s['best_lateral']:.2f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv):
+    del argv
+    options = flags.FLAGS
+    names = options.variants.split(",") if options.variants else list(VARIANTS)
+    unknown = sorted(set(names) - set(VARIANTS))
+    if unknown:
+        raise ValueError(f"--variants: unknown {unknown}; valid: {', '.join(VARIANTS)}")
+    if not options.table_only:
+        train_variants(names, options.task, options.seed, options.budget_s, options.eval_every, options.parallel)
+    text = table(options.task, options.seed, options.budget_s, names)
+    os.makedirs(DOCS, exist_ok=True)
+    with open(os.path.join(DOCS, "ablation.md"), "w") as f:
+        f.write(f"# Agent options, one at a time\n\n{text}\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    flags.DEFINE_string("task", "land_case1", "Task every variant trains on.")
+    flags.DEFINE_integer("seed", 0, "Seed of every variant.")
+    flags.DEFINE_float("budget_s", 420.0, "Wall-clock seconds per variant.", lower_bound=1.0)
+    flags.DEFINE_integer("eval_every", 2000, "Env steps between evaluations.", lower_bound=1)
+    flags.DEFINE_integer("parallel", 2, "Variants trained at a time.", lower_bound=1)
+    flags.DEFINE_string("variants", None, f"Comma-separated subset of: {', '.join(VARIANTS)}.")
+    flags.DEFINE_bool("table_only", False, "Only tabulate existing runs.")
+    app.run(main)
