@@ -95,6 +95,8 @@ def train_commands(flags_json: dict) -> list:
              f"--eval_every {settings['eval_every']}"]
     if settings.get("turbulence"):
         parts.append(f"--turbulence {settings['turbulence']}")
+    if settings.get("perturb"):
+        parts.append("--perturb")
     base = " ".join(parts)
     return [f"{base} --steps {first}"] + [f"{base} --steps {r['to_steps']} --resume" for r in resumes]
 
@@ -228,6 +230,14 @@ def training_table() -> str:
     return "\n".join(lines)
 
 
+def _ablation_lines() -> list:
+    path = os.path.join(DOCS, "ablation.md")
+    if not os.path.exists(path):
+        return []
+    body = open(path).read().split("\n", 1)[1].strip()   # without its title
+    return ["Agent options, one at a time (docs/ablation.md):", "", body, ""]
+
+
 def render() -> str:
     """Writes docs/learning_curves.png and the README's results section; returns the section."""
     results = json.load(open(RESULTS_JSON))
@@ -243,6 +253,7 @@ def render() -> str:
         "Training runs (noise-free evaluations during training; curves in docs/curves/):", "",
         training_table(), "",
         "![learning curves](docs/learning_curves.png)", "",
+        *_ablation_lines(),
         "![one landing per task](docs/landings.gif)", "",
         END])
     text = open(README).read()

@@ -248,10 +248,12 @@ def test_shared_encoder_is_trained_by_the_critic_only():
         DDPG(preset("fast", **dict(TINY, shared_encoder=True)), SPEC, 21)
 
 
-def test_best_evaluation_policy_and_wall_budget(tmp_path):
+def test_best_evaluation_policy_wall_budget_and_perturbed_training(tmp_path):
     logdir = tmp_path / "run"
-    trainer = train.train(_settings(steps=10_000, wall_budget_s=0.0), _config(), str(logdir), progress=_quiet)
+    trainer = train.train(_settings(steps=10_000, wall_budget_s=0.0, perturb=True), _config(), str(logdir),
+                          progress=_quiet)
     assert trainer.step < 1_000                                # stopped at the first episode end
+    assert trainer.env.task.start != mjland.tasks.CASE1 and trainer.eval_env.task.start != trainer.env.task.start
     best = ckpt.load_policy_file(str(logdir / "policy_best.pt"))
     assert best["step"] == trainer.step and best["evaluation"]["eval/return"] == pytest.approx(
         tuple(trainer.best_eval)[1])
@@ -269,9 +271,14 @@ def test_old_saved_configs_read_with_defaults_for_new_fields():
 
 
 def test_resume_records_the_steps_of_each_leg(tmp_path):
+    """Also: a run written before a setting existed (here `perturb`) resumes with its default."""
     import json
     logdir = str(tmp_path / "run")
     train.train(_settings(steps=30), _config(), logdir, progress=_quiet)
+    flags_path = os.path.join(logdir, "flags.json")
+    older = json.load(open(flags_path))
+    del older["settings"]["perturb"]
+    json.dump(older, open(flags_path, "w"))
     train.train(_settings(steps=60), _config(), logdir, resume=True, progress=_quiet)
     saved = json.load(open(os.path.join(logdir, "flags.json")))
     assert saved["settings"]["steps"] == 60 and saved["resumes"] == [dict(from_steps=30, to_steps=60)]

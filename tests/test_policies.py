@@ -21,7 +21,7 @@ def test_there_are_shipped_policies():
 @pytest.mark.parametrize("path", POLICIES, ids=[p.stem for p in POLICIES])
 def test_shipped_policy_lands_its_task(path):
     task = load_policy_file(str(path))["task"]
-    env = mjland.load(task)
+    env = mjland.load(task, seed=0)
     outcome, _ = fly(env, mjland.load_policy(str(path), env))
     assert outcome["landed"], outcome
     assert outcome["final_height"] < 0.2 and outcome["lateral_error"] < 0.5

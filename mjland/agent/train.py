@@ -34,7 +34,7 @@ from mjland.agent.replay import ImageReplay
 from mjland.autopilot import Autopilot
 from mjland.evaluate import fly, summarise
 from mjland.sim import turbulence
-from mjland.tasks import STATE_SIZE
+from mjland.tasks import PERTURBATION, STATE_SIZE
 
 RESUMABLE_CHANGES = {"steps", "device", "wall_budget_s"}   # settings a resumed run may change
 
@@ -53,6 +53,8 @@ def define_flags(flag_values=flags.FLAGS):
     flags.DEFINE_integer("eval_every", 5_000, "Env steps between noise-free evaluations.", lower_bound=1, **define)
     flags.DEFINE_integer("eval_episodes", 5, "Episodes per evaluation.", lower_bound=1, **define)
     flags.DEFINE_integer("checkpoint_every", 5_000, "Env steps between checkpoints.", lower_bound=1, **define)
+    flags.DEFINE_bool("perturb", False, "Train (and evaluate) on starts drawn around the task's own "
+                      "(mjland.tasks.PERTURBATION), for policies robust to the start.", **define)
     flags.DEFINE_float("wall_budget_s", None, "Also stop at the first episode end after this many seconds of "
                        "wall-clock (counted from the start of the run, warm start included).", **define)
     flags.DEFINE_string("turbulence", None, "Train under turbulence: light, moderate, severe or W20 in m/s.",
@@ -169,6 +171,7 @@ class RunSettings:
     checkpoint_every: int = 5_000
     turbulence: str = None
     wall_budget_s: float = None
+    perturb: bool = False
 
 
 class Trainer:
@@ -179,9 +182,10 @@ class Trainer:
         device = settings.device
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
-        gusts = turbulence.parse_level(settings.turbulence)
-        self.env = mjland.load(settings.task, state=True, seed=settings.seed, turbulence=gusts)
-        self.eval_env = mjland.load(settings.task, state=True, seed=settings.seed + 10_000, turbulence=gusts)
+        options = dict(state=True, turbulence=turbulence.parse_level(settings.turbulence),
+                       perturbation=PERTURBATION if settings.perturb else None)
+        self.env = mjland.load(settings.task, seed=settings.seed, **options)
+        self.eval_env = mjland.load(settings.task, seed=settings.seed + 10_000, **options)
         self.agent = DDPG(self.config, self.env.action_spec(), STATE_SIZE, device=device, seed=settings.seed)
         self.rng = np.random.default_rng(settings.seed)
         self.step = self.episodes = 0
@@ -347,7 +351,8 @@ def prepare_logdir(logdir: str, settings: RunSettings, config: Config, resume: b
             raise ValueError(f"--resume: {logdir} holds no run (no flags.json)")
         saved = json.load(open(flags_path))
         now = dict(dataclasses.asdict(settings), **{f"agent.{k}": v for k, v in _jsonable(config).items()})
-        before = dict(saved["settings"], **{f"agent.{k}": v for k, v in
+        # Settings added since the run was written read as their defaults.
+        before = dict(dataclasses.asdict(RunSettings()), **saved["settings"], **{f"agent.{k}": v for k, v in
                                             _jsonable(from_saved(saved["config"])).items()})
         changed = {k for k in set(now) | set(before) if now.get(k) != before.get(k)} - RESUMABLE_CHANGES
         if changed:
