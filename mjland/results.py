@@ -87,8 +87,9 @@ def load_curve(path: str) -> tuple:
     return header, rows
 
 
-def train_commands(flags_json: dict) -> list:
-    """The train.py command lines of a run: the first, then one per `--resume` (train.py records them)."""
+def train_commands(flags_json: dict, run_name: str) -> list:
+    """The train.py command lines of the run in runs/<run_name>: the first, then one per `--resume`
+    (train.py records them)."""
     settings, resumes = flags_json["settings"], flags_json.get("resumes", [])
     first = resumes[0]["from_steps"] if resumes else settings["steps"]
     parts = [f"python train.py --task {settings['task']} --agent {settings['agent']} --seed {settings['seed']}",
@@ -97,13 +98,15 @@ def train_commands(flags_json: dict) -> list:
         parts.append(f"--turbulence {settings['turbulence']}")
     if settings.get("perturb"):
         parts.append("--perturb")
+    if run_name != f"{settings['task']}-{settings['agent']}-seed{settings['seed']}":
+        parts.append(f"--logdir runs/{run_name}")
     base = " ".join(parts)
     return [f"{base} --steps {first}"] + [f"{base} --steps {r['to_steps']} --resume" for r in resumes]
 
 
-def ship(run: str, name: str, best: bool) -> list:
+def ship(run: str, name: str, best: bool, note: str = "") -> list:
     """Copies the run's policy (final, or the best evaluation's) into policies/ with its flags, curve
-    and a summary; returns the files written."""
+    and a summary (with `note` as a paragraph of its own); returns the files written."""
     import torch
     source = os.path.join(run, "policy_best.pt" if best else "policy.pt")
     if not os.path.exists(source):
@@ -122,11 +125,12 @@ def ship(run: str, name: str, best: bool) -> list:
              f"`{flags_json['settings']['task']}`, seed {flags_json['settings']['seed']}, on "
              f"{flags_json['versions'].get('machine', 'this machine')}.", "",
              "Commands (a `--resume` continues the run from its last checkpoint; resumes are exact):", "", "```sh",
-             *train_commands(flags_json),
+             *train_commands(flags_json, os.path.basename(os.path.normpath(run))),
              f"cp {os.path.relpath(source, ROOT)} policies/{name}.pt", "```", "",
              f"Shipped: {chosen}. Wall-clock: {curve[-1]['wall_s']:.0f} s of training for "
              f"{curve[-1]['step']} env steps. `{name}.flags.json` is the run's flags.json (settings, agent config, "
              f"library versions); the evaluation curve is `docs/curves/{os.path.basename(curve_path)}`.", "",
+             *([note, ""] if note else []),
              "Noise-free evaluations during training (from the run's metrics.csv):", "",
              "| env steps | wall s | return | landed | final height m | lateral error m | heading deg | sink m/s |",
              "|---|---|---|---|---|---|---|---|"]
@@ -305,7 +309,7 @@ def main(argv):
     if command == "ship":
         if not options.name:
             raise app.UsageError("ship needs --name (e.g. land_case1)")
-        for path in ship(options.run, options.name, options.best):
+        for path in ship(options.run, options.name, options.best, options.note or ""):
             print(f"wrote {os.path.relpath(path, ROOT)}")
     elif command == "curve":
         print(f"wrote {os.path.relpath(write_curve(options.run), ROOT)}")
@@ -326,6 +330,7 @@ def main(argv):
 if __name__ == "__main__":
     flags.DEFINE_string("run", None, "Run directory (ship, curve).")
     flags.DEFINE_string("name", None, "Name of the shipped policy (ship): policies/<name>.pt.")
+    flags.DEFINE_string("note", None, "A paragraph for the shipped policy's summary (ship).")
     flags.DEFINE_bool("best", False, "Ship the best evaluation's actor (policy_best.pt), not the final one.")
     flags.DEFINE_string("tasks", None, "Comma-separated tasks to evaluate (default: every shipped policy).")
     flags.DEFINE_integer("episodes", 100, "Episodes per seeded condition (evaluate).", lower_bound=1)

@@ -138,6 +138,11 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     assert "| land_case1-fast-seed0 | fast | 8000 | 99 | 1 of 2 | landed |" in text
     assert os.path.getsize(tmp_path / "docs" / "learning_curves.png") > 10_000
 
+    frames = results.landings_gif(str(tmp_path / "landings.gif"))   # one shipped policy: one tile and a blank
+    gif = imageio.mimread(str(tmp_path / "landings.gif"))
+    assert len(gif) == frames > 10 and gif[0].shape[:2] == (180, 2 * (240 + 128 + 16))
+    assert np.asarray(gif[-1])[:, 384:].max() == 0 and np.asarray(gif[-1])[:, :240].std() > 10
+
 
 def test_ablation_variants_are_valid_train_commands(tmp_path):
     """Every variant's command line parses with train.py's flags into the config it describes."""
