@@ -282,3 +282,20 @@ def test_resume_records_the_steps_of_each_leg(tmp_path):
     train.train(_settings(steps=60), _config(), logdir, resume=True, progress=_quiet)
     saved = json.load(open(os.path.join(logdir, "flags.json")))
     assert saved["settings"]["steps"] == 60 and saved["resumes"] == [dict(from_steps=30, to_steps=60)]
+
+
+def test_downsampling_encodes_the_average_pooled_image():
+    """downsample=2 is the same encoder run on the 2x2-averaged 64x64 image."""
+    torch.manual_seed(0)
+    encoder = ConvEncoder((4, 4, 4), 128, downsample=2)
+    assert encoder.out_features == 4 * 1 * 1                       # 64 -> 32 -> 16 -> 8 -> 4 -> 2 -> 1
+    images = torch.randint(0, 256, (3, 128, 128, 1), dtype=torch.uint8)
+    pooled = images.float().reshape(3, 64, 2, 64, 2, 1).mean((2, 4))
+    expected = encoder.net(pooled.permute(0, 3, 1, 2) / 255.0).flatten(1)
+    torch.testing.assert_close(encoder(images), expected)
+
+
+def test_update_every_sets_the_update_to_data_ratio(tmp_path):
+    trainer = train.train(_settings(steps=100), dataclasses.replace(_config(), update_every=4), str(tmp_path / "run"),
+                          progress=_quiet)
+    assert trainer.agent.updates == trainer.step // 4
