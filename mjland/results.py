@@ -160,11 +160,19 @@ def evaluate_all(tasks, episodes: int, seed: int = 0, progress=print) -> dict:
             if task == "land_random" and count == 1:
                 continue
             perturb = perturb and task != "land_random"
+            if task == "land_random":
+                condition = condition.replace("perturbed", "random")
             for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot")):
                 result = evaluation.evaluate(task, spec, count or episodes, seed, turbulence_level=level,
                                              perturb=perturb)
                 results[task].setdefault(condition, {})[label] = result["summary"]
                 progress(f"{task} | {condition} | {label}: landed {result['summary']['success_rate']:.0%}")
+        if task == "land_random":   # the generalist on each paper case's own fixed start, by that case's rules
+            for case in PAPER:
+                cells = {label: evaluation.evaluate(case, spec, 1, seed)["summary"]
+                         for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot"))}
+                results[task][f"{case} fixed start"] = cells
+                progress(f"{task} | {case} fixed start | policy: landed {cells['policy']['success_rate']:.0%}")
     os.makedirs(DOCS, exist_ok=True)
     with open(RESULTS_JSON, "w") as f:
         json.dump(dict(sorted(results.items()), episodes_seed=seed), f, indent=1)
@@ -181,14 +189,15 @@ def _cell(summary: dict) -> list:
 
 
 def results_table(results: dict) -> str:
-    header = ("| task | starts | episodes | policy landed | policy paper crit. | policy final height m (mean / worst) "
+    header = ("| policy | starts | episodes | policy landed | policy paper crit. | policy final height m (mean / worst) "
               "| policy lateral m (mean / worst) | autopilot landed | autopilot paper crit. | autopilot final height m "
               "| autopilot lateral m | paper: final height / lateral m |")
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for task in TASKS:
         for condition, cells in results.get(task, {}).items():
-            paper = PAPER.get(task) if condition == "fixed start" else None
-            row = [task, condition, str(cells["policy"]["episodes"]), *_cell(cells["policy"]),
+            case = task if condition == "fixed start" else condition.split()[0]   # "land_caseN fixed start"
+            paper = PAPER.get(case) if condition.endswith("fixed start") else None
+            row = [f"{task}.pt", condition, str(cells["policy"]["episodes"]), *_cell(cells["policy"]),
                    *_cell(cells["autopilot"]), f"< {paper[0]} / < {paper[1]}" if paper else ""]
             lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)

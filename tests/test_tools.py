@@ -134,7 +134,7 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     results.render()
     text = open(results.README).read()
     assert "old" not in text and text.endswith("after\n")
-    assert "| land_case1 | fixed start | 1 | 100% |" in text and "< 0.17 / < 0.04" in text
+    assert "| land_case1.pt | fixed start | 1 | 100% |" in text and "< 0.17 / < 0.04" in text
     assert "| land_case1-fast-seed0 | fast | 8000 | 99 | 1 of 2 | landed |" in text
     assert os.path.getsize(tmp_path / "docs" / "learning_curves.png") > 10_000
 
