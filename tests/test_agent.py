@@ -299,3 +299,19 @@ def test_update_every_sets_the_update_to_data_ratio(tmp_path):
     trainer = train.train(_settings(steps=100), dataclasses.replace(_config(), update_every=4), str(tmp_path / "run"),
                           progress=_quiet)
     assert trainer.agent.updates == trainer.step // 4
+
+
+def test_behaviour_cloning_imitates_demonstrated_actions():
+    """The warm start: supervised steps pull the actor onto the demonstrations (here a bar-following
+    command), and the target actor is kept equal to it."""
+    agent = DDPG(preset("fast", **dict(TINY, lr_actor=1e-3)), SPEC, 21, seed=0)
+    rng = np.random.default_rng(0)
+    columns = rng.integers(0, 121, 64)
+    actions = np.zeros((64, 6), np.float32)
+    actions[:, 0] = (columns / 120.0) * 0.7 - 0.35
+    demos = dict(image=_bar_image(columns), action=actions)
+    first = agent.behaviour_cloning_update(demos)
+    for _ in range(300):
+        last = agent.behaviour_cloning_update(demos)
+    assert last < 0.1 * first
+    assert all(torch.equal(a, b) for a, b in zip(agent.actor.parameters(), agent.actor_target.parameters()))
