@@ -90,10 +90,24 @@ def load_curve(path: str) -> tuple:
 def train_commands(flags_json: dict, run_name: str) -> list:
     """The train.py command lines of the run in runs/<run_name>: the first, then one per `--resume`
     (train.py records them)."""
+    import dataclasses
+
+    from mjland.agent.config import from_saved, preset
+    from mjland.agent.train import RunSettings
     settings, resumes = flags_json["settings"], flags_json.get("resumes", [])
     first = resumes[0]["from_steps"] if resumes else settings["steps"]
     parts = [f"python train.py --task {settings['task']} --agent {settings['agent']} --seed {settings['seed']}",
              f"--eval_every {settings['eval_every']}"]
+    for key in ("eval_episodes", "checkpoint_every"):
+        if settings.get(key) != getattr(RunSettings(), key):
+            parts.append(f"--{key} {settings[key]}")
+    config, defaults = from_saved(flags_json["config"]), preset(settings["agent"])
+    for field in dataclasses.fields(config):   # agent options that differ from the preset
+        value = getattr(config, field.name)
+        if value != getattr(defaults, field.name):
+            text = ",".join(map(str, value)) if isinstance(value, tuple) else str(value).lower() \
+                if isinstance(value, bool) else value
+            parts.append(f"--{field.name} {text}")
     if settings.get("turbulence"):
         parts.append(f"--turbulence {settings['turbulence']}")
     if settings.get("perturb"):
