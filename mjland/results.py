@@ -94,7 +94,8 @@ def train_commands(flags_json: dict, run_name: str) -> list:
 
     from mjland.agent.config import from_saved, preset
     from mjland.agent.train import RunSettings
-    settings, resumes = flags_json["settings"], flags_json.get("resumes", [])
+    settings = dict(dataclasses.asdict(RunSettings()), **flags_json["settings"])   # older runs lack new settings
+    resumes = flags_json.get("resumes", [])
     first = resumes[0]["from_steps"] if resumes else settings["steps"]
     parts = [f"python train.py --task {settings['task']} --agent {settings['agent']} --seed {settings['seed']}",
              f"--eval_every {settings['eval_every']}"]
@@ -243,17 +244,18 @@ def plot_curves(path: str) -> list:
 
 
 def training_table() -> str:
-    lines = ["| run | preset | env steps | wall-clock s | evaluations landed | last evaluation |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| run | preset | env steps | wall-clock s | evaluations with a landing | best evaluation landed | "
+             "last evaluation |", "|---|---|---|---|---|---|---|"]
     for name in sorted(f for f in os.listdir(CURVES) if f.endswith(".csv")):
         header, rows = load_curve(os.path.join(CURVES, name))
         last = rows[-1]
-        final = ("landed" if last["success_rate"] else
+        final = (f"landed {last['success_rate']:.0%}" if last["success_rate"] else
                  f"not landed: final height {last['final_height']:.2f} m" + (
                      f", lateral {last['lateral_error']:.2f} m" if last["lateral_error"] is not None else ""))
         landed = sum(row["success_rate"] > 0 for row in rows)
+        best = max(row["success_rate"] for row in rows)
         lines.append(f"| {name[:-4]} | {header['agent']} | {int(last['step'])} | {last['wall_s']:.0f} | "
-                     f"{landed} of {len(rows)} | {final} |")
+                     f"{landed} of {len(rows)} | {best:.0%} | {final} |")
     return "\n".join(lines)
 
 
@@ -292,6 +294,9 @@ def render() -> str:
     return section
 
 
+GIF_EVERY, GIF_SCALE, GIF_COLOURS = 8, 0.75, 32   # about 1 MB for four landings
+
+
 def landings_gif(path: str, seed: int = 0) -> int:
     """A GIF of one landing per task, two tiles a row, each flown by its shipped policy; returns the
     frame count."""
@@ -305,7 +310,7 @@ def landings_gif(path: str, seed: int = 0) -> int:
         frames = []
         for k, frame in enumerate(replay.frames(env, trajectory, chase_size=(180, 240), onboard_scale=1,
                                                       overlay=False)):
-            if k % replay.GIF_EVERY == 0:
+            if k % GIF_EVERY == 0:
                 image = Image.fromarray(frame)
                 ImageDraw.Draw(image).text((250, 8), task, fill=(255, 255, 255))
                 frames.append(np.asarray(image))
@@ -316,8 +321,9 @@ def landings_gif(path: str, seed: int = 0) -> int:
         tiles.append([np.zeros_like(tiles[0][0])] * length)
     grid = [np.concatenate([np.concatenate(step[i:i + 2], axis=1) for i in range(0, len(step), 2)], axis=0)
             for step in zip(*tiles)]
-    images = [Image.fromarray(frame).quantize(48) for frame in grid]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 * replay.GIF_EVERY / replay.FPS),
+    size = (int(grid[0].shape[1] * GIF_SCALE), int(grid[0].shape[0] * GIF_SCALE))
+    images = [Image.fromarray(frame).resize(size, Image.BILINEAR).quantize(GIF_COLOURS) for frame in grid]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 * GIF_EVERY / replay.FPS),
                    loop=0, optimize=True)
     return length
 

@@ -12,16 +12,28 @@ from mjland.agent.checkpoint import load_policy_file
 from mjland.evaluate import fly
 
 POLICIES = sorted((pathlib.Path(__file__).resolve().parents[1] / "policies").glob("*.pt"))
+CASE_POLICIES = [p for p in POLICIES if load_policy_file(str(p))["task"] != "land_random"]
+GENERALIST = POLICIES[0].parent / "land_random.pt"
+# When shipped, the generalist landed 6 of the first 8 seed-0 starts (0, 1, 2, 5, 6 and 7) and 16 of 100
+# (docs/results.json). Fewer here means the simulator or the loader changed what it does.
+GENERALIST_STARTS, GENERALIST_LANDED = 8, 6
 
 
 def test_there_are_shipped_policies():
     assert POLICIES
 
 
-@pytest.mark.parametrize("path", POLICIES, ids=[p.stem for p in POLICIES])
+@pytest.mark.parametrize("path", CASE_POLICIES, ids=[p.stem for p in CASE_POLICIES])
 def test_shipped_policy_lands_its_task(path):
     task = load_policy_file(str(path))["task"]
     env = mjland.load(task, seed=0)
     outcome, _ = fly(env, mjland.load_policy(str(path), env))
     assert outcome["landed"], outcome
     assert outcome["final_height"] < 0.2 and outcome["lateral_error"] < 0.5
+
+
+def test_generalist_lands_its_share_of_random_starts():
+    env = mjland.load("land_random", seed=0)
+    policy = mjland.load_policy(str(GENERALIST), env)
+    outcomes = [fly(env, policy)[0] for _ in range(GENERALIST_STARTS)]
+    assert sum(o["landed"] for o in outcomes) >= GENERALIST_LANDED, outcomes

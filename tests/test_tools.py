@@ -89,9 +89,11 @@ def test_viewer_headless_points_to_replay():
 def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     """The README results pipeline on a fake run holding the shipped case-1 policy."""
     import csv
+    import dataclasses
     import shutil
 
     from mjland import results
+    from mjland.agent.config import preset
     for name, value in dict(POLICIES=tmp_path / "policies", DOCS=tmp_path / "docs", CURVES=tmp_path / "docs" / "curves",
                             RESULTS_JSON=tmp_path / "docs" / "results.json", README=tmp_path / "README.md").items():
         monkeypatch.setattr(results, name, str(value))
@@ -101,7 +103,8 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     run.mkdir(parents=True)
     shutil.copyfile(os.path.join(results.ROOT, "policies", "land_case1.pt"), run / "policy.pt")
     json.dump(dict(settings=dict(task="land_case1", agent="fast", seed=0, steps=8000, eval_every=4000, turbulence=None),
-                   resumes=[dict(from_steps=4000, to_steps=8000)], versions=dict(machine="test CPU")),
+                   resumes=[dict(from_steps=4000, to_steps=8000)], versions=dict(machine="test CPU"),
+                   config=json.loads(json.dumps(dataclasses.asdict(preset("fast", demo_episodes=60))))),
               open(run / "flags.json", "w"))
     with open(run / "metrics.csv", "w", newline="") as f:
         writer = csv.writer(f)
@@ -114,7 +117,7 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
 
     written = results.ship(str(run), "land_case1", best=False)
     summary = open(written[-1]).read()
-    assert "--steps 4000\n" in summary and "--steps 8000 --resume" in summary
+    assert "--eval_every 4000 --demo_episodes 60 --steps 4000\n" in summary and "--steps 8000 --resume" in summary
     assert "| 8000 | 99 | 10.0 | 100% | 0.13 | 0.02 |" in summary
     header, rows = results.load_curve(written[2])
     assert header == dict(task="land_case1", agent="fast", seed="0") and [r["step"] for r in rows] == [4000, 8000]
@@ -135,13 +138,14 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     text = open(results.README).read()
     assert "old" not in text and text.endswith("after\n")
     assert "| land_case1.pt | fixed start | 1 | 100% |" in text and "< 0.17 / < 0.04" in text
-    assert "| land_case1-fast-seed0 | fast | 8000 | 99 | 1 of 2 | landed |" in text
+    assert "| land_case1-fast-seed0 | fast | 8000 | 99 | 1 of 2 | 100% | landed 100% |" in text
     assert os.path.getsize(tmp_path / "docs" / "learning_curves.png") > 10_000
 
     frames = results.landings_gif(str(tmp_path / "landings.gif"))   # one shipped policy: one tile and a blank
     gif = imageio.mimread(str(tmp_path / "landings.gif"))
-    assert len(gif) == frames > 10 and gif[0].shape[:2] == (180, 2 * (240 + 128 + 16))
-    assert np.asarray(gif[-1])[:, 384:].max() == 0 and np.asarray(gif[-1])[:, :240].std() > 10
+    width = int(2 * (240 + 128 + 16) * results.GIF_SCALE)
+    assert len(gif) == frames > 5 and gif[0].shape[:2] == (int(180 * results.GIF_SCALE), width)
+    assert np.asarray(gif[-1])[:, width // 2 + 2:].max() == 0 and np.asarray(gif[-1])[:, :150].std() > 10
 
 
 def test_ablation_variants_are_valid_train_commands(tmp_path):
