@@ -227,7 +227,7 @@ def plot_curves(path: str) -> list:
     figure, axes = plt.subplots(2, 2, figsize=(12, 7))
     for name in files:
         header, rows = load_curve(os.path.join(CURVES, name))
-        label = f"{header['task']} ({header['agent']})"
+        label = name[:-4]   # the run directory
         style = "--" if header["agent"] == "paper" else "-"
         for column, x_key in enumerate(("step", "wall_s")):
             x = [row[x_key] for row in rows]
