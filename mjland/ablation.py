@@ -2,15 +2,18 @@
 wall-clock budget, then the runs' noise-free evaluations are tabulated.
 
     python -m mjland.ablation --task land_case1 --budget_s 420 --parallel 2    # train, then tabulate
+    python -m mjland.ablation --task land_case1 --seeds 1 --variants fast,no_td3  # more seeds
     python -m mjland.ablation --task land_case1 --table_only                   # tabulate existing runs
 
 Runs go to runs/ablation/<task>-<variant>-seed<seed> (their replay files are deleted afterwards: only
-metrics.csv and flags.json are needed); the table goes to docs/ablation.md. With --parallel 2 two runs
+metrics.csv and flags.json are needed; a variant and seed already run is not run again); the table of
+every run of the task found there goes to docs/ablation.md. With --parallel 2 two runs
 share the machine at a time, each with one torch thread, so every variant sees the same conditions.
 """
 
 import csv
 import glob
+import json
 import os
 import subprocess
 import sys
@@ -52,19 +55,21 @@ def command(task: str, name: str, seed: int, budget_s: float, eval_every: int) -
     return args
 
 
-def train_variants(names, task: str, seed: int, budget_s: float, eval_every: int, parallel: int) -> None:
-    """Trains the variants, `parallel` at a time (one torch thread each when more than one)."""
+def train_variants(runs, task: str, budget_s: float, eval_every: int, parallel: int) -> None:
+    """Trains the (variant, seed) runs not yet done, `parallel` at a time (one torch thread each when
+    more than one)."""
     environment = dict(os.environ, OMP_NUM_THREADS="1") if parallel > 1 else dict(os.environ)
-    pending = list(names)
+    pending = [(name, seed) for name, seed in runs
+               if not os.path.exists(os.path.join(run_dir(task, name, seed), "metrics.csv"))]
     while pending:
         batch, pending = pending[:parallel], pending[parallel:]
         processes = []
-        for name in batch:
+        for name, seed in batch:
             os.makedirs(os.path.dirname(run_dir(task, name, seed)), exist_ok=True)
             log = open(f"{run_dir(task, name, seed)}.log", "w")
-            processes.append((name, subprocess.Popen(command(task, name, seed, budget_s, eval_every), stdout=log,
-                                                     stderr=subprocess.STDOUT, env=environment), log))
-        for name, process, log in processes:
+            processes.append((name, seed, subprocess.Popen(command(task, name, seed, budget_s, eval_every),
+                                                           stdout=log, stderr=subprocess.STDOUT, env=environment), log))
+        for name, seed, process, log in processes:
             if process.wait() != 0:
                 raise RuntimeError(f"variant {name} failed (exit {process.returncode}); see {log.name}")
             log.close()
@@ -91,23 +96,24 @@ def summarise_run(path: str) -> dict:
                 best_lateral=min((row["lateral_error"] for row in touchdowns), default=None))
 
 
-def table(task: str, seed: int, budget_s: float, names) -> str:
-    header = ("| variant | what it changes | env steps | updates | evaluations | landed | paper criterion | "
+def table(task: str) -> str:
+    """Every run of `task` under runs/ablation, by variant then seed."""
+    header = ("| variant | what it changes | seed | budget s | env steps | updates | evaluations | landed | paper criterion | "
               "first landing s | best return | mean return, last 3 | best lateral error m |")
-    lines = [f"Task {task}, seed {seed}, {budget_s:.0f} s of wall-clock per variant (warm start included), "
-             f"noise-free evaluations every few thousand env steps; `python -m mjland.ablation --task {task} "
-             f"--budget_s {budget_s:.0f}`.", "", header, "|" + "---|" * (header.count("|") - 1)]
-    for name in names:
-        path = run_dir(task, name, seed)
-        if not os.path.exists(os.path.join(path, "metrics.csv")):
-            continue
-        s = summarise_run(path)
-        cells = [name, VARIANTS[name][2], str(s["steps"]), str(s["updates"]), str(s["evaluations"]),
-                 str(s["landed"]), str(s["paper_criterion"]),
-                 "-" if s["first_landing_s"] is None else f"{s['first_landing_s']:.0f}",
-                 f"{s['best_return']:.1f}", f"{s['last3_return']:.1f}",
-                 "-" if s["best_lateral"] is None else f"{s['best_lateral']:.2f}"]
-        lines.append("| " + " | ".join(cells) + " |")
+    lines = [f"Task {task}; each run trains for its wall-clock budget (warm start included), with noise-free "
+             f"evaluations every few thousand env steps; `python -m mjland.ablation --task {task} --budget_s B "
+             "--seeds S`.", "", header, "|" + "---|" * (header.count("|") - 1)]
+    for name in VARIANTS:
+        paths = sorted(glob.glob(os.path.join(os.path.dirname(run_dir(task, name, 0)), f"{task}-{name}-seed*")))
+        for path in [p for p in paths if os.path.exists(os.path.join(p, "metrics.csv"))]:
+            s = summarise_run(path)
+            budget = json.load(open(os.path.join(path, "flags.json")))["settings"].get("wall_budget_s")
+            cells = [name, VARIANTS[name][2], path.rsplit("-seed", 1)[1], f"{budget:.0f}", str(s["steps"]),
+                     str(s["updates"]), str(s["evaluations"]), str(s["landed"]), str(s["paper_criterion"]),
+                     "-" if s["first_landing_s"] is None else f"{s['first_landing_s']:.0f}",
+                     f"{s['best_return']:.1f}", f"{s['last3_return']:.1f}",
+                     "-" if s["best_lateral"] is None else f"{s['best_lateral']:.2f}"]
+            lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -118,9 +124,11 @@ def main(argv):
     unknown = sorted(set(names) - set(VARIANTS))
     if unknown:
         raise ValueError(f"--variants: unknown {unknown}; valid: {', '.join(VARIANTS)}")
+    seeds = [int(seed) for seed in options.seeds.split(",")]
     if not options.table_only:
-        train_variants(names, options.task, options.seed, options.budget_s, options.eval_every, options.parallel)
-    text = table(options.task, options.seed, options.budget_s, names)
+        train_variants([(name, seed) for seed in seeds for name in names], options.task, options.budget_s,
+                       options.eval_every, options.parallel)
+    text = table(options.task)
     os.makedirs(DOCS, exist_ok=True)
     with open(os.path.join(DOCS, "ablation.md"), "w") as f:
         f.write(f"# Agent options, one at a time\n\n{text}\n")
@@ -129,7 +137,7 @@ def main(argv):
 
 if __name__ == "__main__":
     flags.DEFINE_string("task", "land_case1", "Task every variant trains on.")
-    flags.DEFINE_integer("seed", 0, "Seed of every variant.")
+    flags.DEFINE_string("seeds", "0", "Comma-separated seeds; each variant trains once per seed.")
     flags.DEFINE_float("budget_s", 420.0, "Wall-clock seconds per variant.", lower_bound=1.0)
     flags.DEFINE_integer("eval_every", 2000, "Env steps between evaluations.", lower_bound=1)
     flags.DEFINE_integer("parallel", 2, "Variants trained at a time.", lower_bound=1)
