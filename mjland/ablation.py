@@ -20,6 +20,7 @@ import sys
 
 from absl import app, flags
 
+from mjland.agent.train import option_text
 from mjland.results import DOCS, ROOT, read_curve
 
 # name: (preset, overrides, what it measures). Leave-one-out from `fast`, plus the two options that
@@ -51,7 +52,7 @@ def command(task: str, name: str, seed: int, budget_s: float, eval_every: int) -
             "--steps=100000000", f"--wall_budget_s={budget_s}", f"--eval_every={eval_every}", "--eval_episodes=1",
             "--checkpoint_every=100000000", f"--logdir={run_dir(task, name, seed)}"]
     for key, value in overrides.items():
-        args.append(f"--{key}={str(value).lower() if isinstance(value, bool) else value}")
+        args.append(f"--{key}={option_text(value)}")
     return args
 
 

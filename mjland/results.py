@@ -15,6 +15,7 @@ docs/landings.gif: one landing per task by its shipped policy.
 """
 
 import csv
+import dataclasses
 import json
 import os
 import shutil
@@ -23,6 +24,9 @@ import numpy as np
 from absl import app, flags
 
 from mjland import evaluate as evaluation
+from mjland.agent.checkpoint import load_policy_file
+from mjland.agent.config import from_saved, preset
+from mjland.agent.train import RunSettings, option_text
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 POLICIES = os.path.join(ROOT, "policies")
@@ -90,10 +94,6 @@ def load_curve(path: str) -> tuple:
 def train_commands(flags_json: dict, run_name: str) -> list:
     """The train.py command lines of the run in runs/<run_name>: the first, then one per `--resume`
     (train.py records them)."""
-    import dataclasses
-
-    from mjland.agent.config import from_saved, preset
-    from mjland.agent.train import RunSettings
     settings = dict(dataclasses.asdict(RunSettings()), **flags_json["settings"])   # older runs lack new settings
     resumes = flags_json.get("resumes", [])
     first = resumes[0]["from_steps"] if resumes else settings["steps"]
@@ -106,9 +106,7 @@ def train_commands(flags_json: dict, run_name: str) -> list:
     for field in dataclasses.fields(config):   # agent options that differ from the preset
         value = getattr(config, field.name)
         if value != getattr(defaults, field.name):
-            text = ",".join(map(str, value)) if isinstance(value, tuple) else str(value).lower() \
-                if isinstance(value, bool) else value
-            parts.append(f"--{field.name} {text}")
+            parts.append(f"--{field.name} {option_text(value)}")
     if settings.get("turbulence"):
         parts.append(f"--turbulence {settings['turbulence']}")
     if settings.get("perturb"):
@@ -122,12 +120,11 @@ def train_commands(flags_json: dict, run_name: str) -> list:
 def ship(run: str, name: str, best: bool, note: str = "") -> list:
     """Copies the run's policy (final, or the best evaluation's) into policies/ with its flags, curve
     and a summary (with `note` as a paragraph of its own); returns the files written."""
-    import torch
     source = os.path.join(run, "policy_best.pt" if best else "policy.pt")
     if not os.path.exists(source):
         raise ValueError(f"{source}: no such file (has the run finished{' an evaluation' if best else ''}?)")
     flags_json = json.load(open(os.path.join(run, "flags.json")))
-    policy = torch.load(source, map_location="cpu", weights_only=False)
+    policy = load_policy_file(source)
     curve = read_curve(run)
     target = policy_path(name)
     shutil.copyfile(source, target)

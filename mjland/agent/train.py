@@ -85,6 +85,15 @@ def agent_overrides(values) -> dict:
     return overrides
 
 
+def option_text(value) -> str:
+    """An agent option's value as its flag takes it (the inverse of `agent_overrides`)."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, tuple):
+        return ",".join(map(str, value))
+    return str(value)
+
+
 def versions() -> dict:
     names = ("mjland", "torch", "mujoco", "dm-control", "numpy")
     return dict({n: metadata.version(n) for n in names}, python=platform.python_version(),
@@ -374,6 +383,8 @@ def prepare_logdir(logdir: str, settings: RunSettings, config: Config, resume: b
 def _atomic_json(obj, path: str) -> None:
     with open(f"{path}.tmp", "w") as f:
         json.dump(obj, f, indent=2)
+        f.flush()
+        os.fsync(f.fileno())
     os.replace(f"{path}.tmp", path)
 
 
