@@ -1,5 +1,6 @@
 """The DDPG agent: noise, targets, networks, checkpoints, resume, and that it learns."""
 
+import csv
 import dataclasses
 import os
 
@@ -15,6 +16,7 @@ from mjland.agent.config import Config, preset
 from mjland.agent.ddpg import DDPG, soft_update
 from mjland.agent.networks import Actor, ConvEncoder, ImageCritic
 from mjland.agent.noise import OrnsteinUhlenbeck
+from mjland.autopilot import Autopilot
 
 SPEC = specs.BoundedArray((6,), np.float64, [-0.35] * 5 + [0.0], [0.35] * 5 + [1.0])
 TINY = dict(conv_channels=(4, 4, 4), downsample=2, actor_hidden=(32,), critic_hidden=(32,), batch_size=16,
@@ -170,6 +172,35 @@ def test_resumed_run_matches_an_uninterrupted_one(tmp_path):
     assert action.shape == (6,) and np.all(action >= SPEC.minimum) and np.all(action <= SPEC.maximum)
 
 
+def _logged(logdir):
+    """metrics.csv as (step, updates, name, value) rows: everything but the wall-clock and rates."""
+    with open(os.path.join(logdir, "metrics.csv")) as f:
+        return [(step, updates, name, value) for step, updates, _, name, value in list(csv.reader(f))[1:]
+                if not name.endswith("_per_s")]
+
+
+def test_resume_after_a_kill_logs_each_step_once(tmp_path, monkeypatch):
+    """A kill between checkpoints leaves rows past the last one; the resumed run drops them and logs
+    those steps again, so its metrics.csv is an uninterrupted run's."""
+    whole = str(tmp_path / "whole")
+    train.train(_settings(steps=140), _config(), whole, progress=_quiet)
+    killed = str(tmp_path / "killed")
+    save, saves = train.Trainer.save, []
+
+    def save_then_die_at_the_second(trainer, wall):
+        if saves:
+            raise KeyboardInterrupt
+        saves.append(trainer.step)
+        save(trainer, wall)
+    monkeypatch.setattr(train.Trainer, "save", save_then_die_at_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        train.train(_settings(steps=140), _config(), killed, progress=_quiet)
+    monkeypatch.setattr(train.Trainer, "save", save)
+    assert max(int(row[0]) for row in _logged(killed)) > saves[0]   # rows past the checkpoint
+    train.train(_settings(steps=140), _config(), killed, resume=True, progress=_quiet)
+    assert _logged(killed) == _logged(whole)
+
+
 def test_bad_runs_are_refused_with_the_reason(tmp_path):
     logdir = str(tmp_path / "run")
     train.train(_settings(steps=30), _config(), logdir, progress=_quiet)
@@ -315,3 +346,45 @@ def test_behaviour_cloning_imitates_demonstrated_actions():
         last = agent.behaviour_cloning_update(demos)
     assert last < 0.1 * first
     assert all(torch.equal(a, b) for a, b in zip(agent.actor.parameters(), agent.actor_target.parameters()))
+
+
+def test_expert_labels_are_the_cloning_target_of_every_sample():
+    """With expert_labels the actor is pulled towards each sample's label, not its executed action,
+    in the warm start and in the behaviour-cloning term of the DDPG actor loss."""
+    rng = np.random.default_rng(0)
+    columns = rng.integers(0, 121, 64)
+    labels = np.zeros((64, 6), np.float32)
+    labels[:, 0] = (columns / 120.0) * 0.7 - 0.35
+    batch = dict(_batch(rng, size=64), image=_bar_image(columns), label=labels)
+    config = preset("dagger", **dict(TINY, lr_actor=1e-3, policy_delay=1))
+
+    def distance(agent):
+        with torch.no_grad():
+            return float(((agent.actor(torch.as_tensor(batch["image"])) - torch.as_tensor(labels)) ** 2).mean())
+
+    cloned, relabelled = DDPG(config, SPEC, 21, seed=0), DDPG(dataclasses.replace(config, bc_weight=50.0), SPEC, 21,
+                                                             seed=0)
+    before = distance(cloned)
+    for _ in range(300):
+        cloned.behaviour_cloning_update(batch)
+        relabelled.update(batch)
+    assert distance(cloned) < 0.1 * before and distance(relabelled) < 0.3 * before
+    plain = DDPG(dataclasses.replace(config, expert_labels=False), SPEC, 21, seed=0)
+    for _ in range(300):
+        plain.behaviour_cloning_update(batch)   # the executed actions instead: further from the labels
+    assert distance(plain) > 3 * distance(cloned)
+
+
+def test_dagger_rounds_fly_the_actor_and_store_the_autopilots_labels(tmp_path):
+    config = preset("dagger", **dict(TINY, demo_episodes=1, bc_pretrain_updates=3, dagger_iterations=1,
+                                     dagger_episodes=1, dagger_updates=3))
+    trainer = train.train(_settings(steps=1), config, str(tmp_path / "run"), progress=_quiet)
+    env = mjland.load("land_case1", state=True)
+    for replay in (trainer.demos, trainer.replay):
+        pilot = Autopilot(env)   # fed the stored states in order, it gives the stored labels
+        steps = len(replay)
+        expected = np.array([pilot.act(state) for state in replay._state[:steps]], np.float32)
+        np.testing.assert_allclose(replay._label[:steps], expected, atol=1e-6)
+    assert not np.allclose(trainer.demos._action[:len(trainer.demos)], trainer.demos._label[:len(trainer.demos)])
+    # The round's episode counts as training env steps: it alone already passes steps=1.
+    assert trainer.step == len(trainer.replay) > 1 and trainer.episodes == 1

@@ -263,3 +263,40 @@ def test_bad_input():
         buffer.add([0.0, 0.0], 0.0, 1.0, _frame(0, 2))
     with pytest.raises(ValueError, match=r"state of shape \(3,\)"):
         ImageReplay(10, image_shape=SHAPE, state_dim=3).add_first(_frame(0, 0))
+
+
+def test_expert_labels_are_stored_sampled_and_saved(tmp_path):
+    buffer = ImageReplay(20, image_shape=SHAPE, action_dim=1, label_dim=2)
+    buffer.add_first(_frame(0, 0))
+    for step in range(1, 6):
+        buffer.add([0.0], 0.0, 1.0, _frame(0, step), label=[step - 1, -(step - 1)])
+    batch = buffer.sample(32, np.random.default_rng(0))
+    started = _tags(batch["image"])[1]   # the label belongs to the frame a transition starts from
+    np.testing.assert_array_equal(batch["label"], np.stack([started, -started], 1))
+    path = str(tmp_path / "labelled.npz")
+    buffer.save(path)
+    loaded = ImageReplay.load(path)
+    assert loaded.label_dim == 2
+    _assert_same_batches(buffer.sample(16, np.random.default_rng(1)), loaded.sample(16, np.random.default_rng(1)))
+    with pytest.raises(ValueError, match="label of shape"):
+        buffer.add([0.0], 0.0, 1.0, _frame(0, 6))
+    with pytest.raises(ValueError, match="stores no label"):
+        unlabelled = ImageReplay(5, image_shape=SHAPE, action_dim=1)
+        unlabelled.add_first(_frame(0, 0))
+        unlabelled.add([0.0], 0.0, 1.0, _frame(0, 1), label=[1.0, 2.0])
+
+
+def test_version_1_files_load_without_labels(tmp_path):
+    """Replay files written before labels existed (version 1: no label array) still resume."""
+    buffer = _filled(25, 6)
+    path = str(tmp_path / "v1.npz")
+    arrays = {name: getattr(buffer, "_" + name)[:buffer._size] for name in replay._RING_FIELDS if name != "label"}
+    meta = dict(magic=np.array(replay._MAGIC), version=np.array(1), capacity=np.array(25),
+                image_shape=np.array(SHAPE), action_dim=np.array(1), state_dim=np.array(2),
+                pos=np.array(buffer._pos), open=np.array(buffer._open), size=np.array(buffer._size))
+    with open(path, "wb") as f:
+        np.savez(f, **meta, **arrays)
+    loaded = ImageReplay.load(path)
+    assert loaded.label_dim == 0
+    _assert_same_batches(buffer.sample(32, np.random.default_rng(2), n_step=2),
+                         loaded.sample(32, np.random.default_rng(2), n_step=2))

@@ -14,6 +14,11 @@ cheaper and more reliable on a 2-core CPU:
   * warm start from autopilot demonstrations: they fill a replay of their own (a quarter of each
     batch), the actor is behaviour-cloned on them, and a behaviour-cloning term stays in the actor
     loss on the demo samples, with Q normalised by its mean magnitude as in TD3+BC.
+
+`dagger`: `fast` with DAgger relabelling: every transition, the actor's included, carries the
+autopilot's command for its state, and behaviour cloning pulls towards those labels on all samples;
+the warm start adds three rounds of flying the cloned actor and cloning the labels of what it saw.
+The deployed actor is unchanged (image in, six commands out); the autopilot is only a teacher.
 """
 
 import dataclasses
@@ -51,6 +56,13 @@ class Config:
     demo_episodes: int = 0
     bc_pretrain_updates: int = 0
     bc_weight: float = 0.0              # weight of the behaviour-cloning term on demo samples
+    # DAgger (Ross et al. 2011): the autopilot labels every stored transition with its command for
+    # that state, also those the actor flies; the behaviour-cloning term then covers every sample of
+    # a batch, towards the labels, so the actor learns what to do where its own errors take it.
+    expert_labels: bool = False
+    dagger_iterations: int = 0          # warm start rounds: fly the actor, clone the labels of all data
+    dagger_episodes: int = 10           # actor episodes per round (env steps counted as training)
+    dagger_updates: int = 1000          # behaviour-cloning updates per round
     # Image augmentation: random shift by up to this many pixels (0 = off).
     augment_pad: int = 0
 
@@ -63,6 +75,8 @@ PRESETS = {
         target_noise=0.2, update_every=2, learning_starts=0, ou_sigma=0.1, demo_episodes=30,
         bc_pretrain_updates=3000, bc_weight=1.0),
 }
+# `dagger`: `fast` whose behaviour cloning follows the autopilot's labels on the actor's own flights.
+PRESETS["dagger"] = dataclasses.replace(PRESETS["fast"], expert_labels=True, dagger_iterations=3)
 
 
 def from_saved(saved: dict) -> Config:

@@ -132,7 +132,8 @@ class DDPG:
         Args:
           batch: a replay sample (see the module docstring).
           demos: an optional sample of autopilot demonstrations, learned from like `batch`, whose
-            actions also pull the actor through the behaviour-cloning term.
+            actions also pull the actor through the behaviour-cloning term (with `expert_labels`,
+            the `label` of every sample of both does).
         Returns:
           Metrics as floats: critic_loss, q_mean, target_mean and, when the actor stepped, actor_loss.
         """
@@ -151,12 +152,15 @@ class DDPG:
         self.updates += 1
         if self.updates % self.config.policy_delay == 0:
             action, q = self._policy_q(t, critic_input)
-            if demos is not None and self.config.bc_weight:
+            if self.config.bc_weight and (demos is not None or self.config.expert_labels):
                 # TD3+BC (Fujimoto and Gu 2021): Q normalised by its mean magnitude, so the
                 # behaviour-cloning weight means the same whatever the scale of the returns.
-                n_demo = len(demos["action"])
-                actor_loss = (-q.mean() / q.abs().mean().detach().clamp_min(1e-6)
-                              + self.config.bc_weight * self._bc_loss(action[-n_demo:], t["action"][-n_demo:]))
+                if self.config.expert_labels:   # DAgger: every sample, towards the autopilot's label
+                    cloning = self._bc_loss(action, t["label"])
+                else:                           # the demo samples, towards the demonstrated commands
+                    n_demo = len(demos["action"])
+                    cloning = self._bc_loss(action[-n_demo:], t["action"][-n_demo:])
+                actor_loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6) + self.config.bc_weight * cloning
             else:
                 actor_loss = -q.mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
@@ -171,10 +175,11 @@ class DDPG:
         """Mean squared error in normalised action units (each command scaled to [-1, 1])."""
         return F.mse_loss(predicted / self.actor.scale, demonstrated / self.actor.scale)
 
-    def behaviour_cloning_update(self, demos: dict) -> float:
-        """One supervised actor step towards the demonstrated actions (warm start)."""
-        t = self._tensors(demos)
-        loss = self._bc_loss(self.actor(t["image"]), t["action"])
+    def behaviour_cloning_update(self, batch: dict) -> float:
+        """One supervised actor step towards the demonstrated actions, or with `expert_labels` the
+        autopilot's labels (warm start)."""
+        t = self._tensors(batch)
+        loss = self._bc_loss(self.actor(t["image"]), t["label" if self.config.expert_labels else "action"])
         self.actor_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_optimizer.step()

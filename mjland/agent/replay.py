@@ -7,13 +7,14 @@ Layout (one row per slot i of a ring of `capacity` slots, all arrays allocated u
     action[i]    float32 (action_dim,)     } the transition that starts at slot i:
     reward[i]    float32                   } frame i -> frame (i + 1) % capacity,
     discount[i]  float32                   } 0 for a terminal step, 1 otherwise (truncation keeps 1)
+    label[i]     float32 (label_dim,)      } an expert's command for frame i (DAgger; may be 0 wide)
     valid[i]     bool                      } True while both of its frames belong to one episode
 
 An episode of T steps uses T + 1 slots; its final frame has no valid transition after it, so the
 first frame of the next episode is never paired with it. n-step returns are built at sample time
 by following the chain of valid transitions.
 
-Bytes per transition = H*W*C + 4*action_dim + 4 + 4 + 4*state_dim + 1. At the default shapes
+Bytes per transition = H*W*C + 4*action_dim + 4 + 4 + 4*state_dim + 4*label_dim + 1. At the default shapes
 (128x128x1 frames, 6 actions) that is 16,384 + 24 + 4 + 4 + 84 + 1 = 16,501 B with state_dim=21
 (16,417 B without state): about 1.65 GB per 100k transitions. Storing the frame once instead of
 as obs + next_obs halves the image memory, and uint8 instead of float32 quarters it again.
@@ -26,8 +27,8 @@ import numpy as np
 
 _GIB = 2.0 ** 30
 _MAGIC = "mjland.ImageReplay"
-_VERSION = 1
-_RING_FIELDS = ("frame", "state", "action", "reward", "discount", "valid")
+_VERSION = 2            # 2 added the expert labels; version 1 files read as label_dim 0
+_RING_FIELDS = ("frame", "state", "action", "reward", "discount", "label", "valid")
 _META_FIELDS = ("version", "capacity", "image_shape", "action_dim", "state_dim", "pos", "open", "size")
 _HEADER_READERS = {(1, 0): np.lib.format.read_array_header_1_0,
                    (2, 0): np.lib.format.read_array_header_2_0}
@@ -60,25 +61,27 @@ class ImageReplay:
         image_shape: shape of one frame, e.g. (128, 128, 1); frames must be uint8.
         action_dim: width of an action.
         state_dim: width of the privileged state stored with each frame (0: none).
+        label_dim: width of the expert label stored with each transition (0: none).
         memory_fraction: the buffer may use at most this fraction of the available memory.
     """
 
-    def __init__(self, capacity, image_shape=(128, 128, 1), action_dim=6, state_dim=0,
+    def __init__(self, capacity, image_shape=(128, 128, 1), action_dim=6, state_dim=0, label_dim=0,
                  memory_fraction=0.8):
         capacity, image_shape = int(capacity), tuple(int(n) for n in image_shape)
-        action_dim, state_dim = int(action_dim), int(state_dim)
+        action_dim, state_dim, label_dim = int(action_dim), int(state_dim), int(label_dim)
         if capacity < 2:
             raise ValueError(f"capacity must be at least 2 (a frame and its successor), got {capacity}")
         if not 0.0 < memory_fraction <= 1.0:
             raise ValueError(f"memory_fraction must be in (0, 1], got {memory_fraction}")
-        self._check_memory(capacity, image_shape, action_dim, state_dim, memory_fraction)
+        self._check_memory(capacity, image_shape, action_dim, state_dim, label_dim, memory_fraction)
         self.capacity, self.image_shape = capacity, image_shape
-        self.action_dim, self.state_dim = action_dim, state_dim
+        self.action_dim, self.state_dim, self.label_dim = action_dim, state_dim, label_dim
         self._frame = np.zeros((capacity,) + image_shape, np.uint8)
         self._state = np.zeros((capacity, state_dim), np.float32)
         self._action = np.zeros((capacity, action_dim), np.float32)
         self._reward = np.zeros(capacity, np.float32)
         self._discount = np.zeros(capacity, np.float32)
+        self._label = np.zeros((capacity, label_dim), np.float32)
         self._valid = np.zeros(capacity, bool)
         # Slot of the latest frame; starting at the last slot makes the first frame land in slot 0.
         self._pos = capacity - 1
@@ -88,7 +91,7 @@ class ImageReplay:
     # -- memory ---------------------------------------------------------------------------------
 
     @staticmethod
-    def required_bytes(capacity, image_shape=(128, 128, 1), action_dim=6, state_dim=0):
+    def required_bytes(capacity, image_shape=(128, 128, 1), action_dim=6, state_dim=0, label_dim=0):
         """Bytes the buffer's arrays take.
 
         Args:
@@ -96,24 +99,25 @@ class ImageReplay:
             image_shape: shape of one uint8 frame.
             action_dim: width of an action.
             state_dim: width of the stored state.
+            label_dim: width of the stored expert label.
         """
-        per_slot = int(np.prod(image_shape)) + 4 * action_dim + 4 + 4 + 4 * state_dim + 1
+        per_slot = int(np.prod(image_shape)) + 4 * action_dim + 4 + 4 + 4 * state_dim + 4 * label_dim + 1
         return int(capacity) * per_slot
 
     @classmethod
-    def _check_memory(cls, capacity, image_shape, action_dim, state_dim, fraction):
+    def _check_memory(cls, capacity, image_shape, action_dim, state_dim, label_dim, fraction):
         """Raises MemoryError before allocating when the buffer would not fit.
 
         np.zeros commits pages lazily, so without this check the failure would come hours later.
 
         Args:
-            capacity, image_shape, action_dim, state_dim: as in the constructor.
+            capacity, image_shape, action_dim, state_dim, label_dim: as in the constructor.
             fraction: the share of the available memory the buffer may use.
         """
         available = available_memory()
         if available is None:
             return
-        required = cls.required_bytes(capacity, image_shape, action_dim, state_dim)
+        required = cls.required_bytes(capacity, image_shape, action_dim, state_dim, label_dim)
         budget = fraction * available
         if required <= budget:
             return
@@ -152,7 +156,7 @@ class ImageReplay:
         self._write_frame(image, state)
         self._open = True
 
-    def add(self, action, reward, discount, next_image, next_state=None):
+    def add(self, action, reward, discount, next_image, next_state=None, label=None):
         """Records one env step: the transition from the latest frame to next_image.
 
         A terminal step (discount 0) closes the episode; the next one starts with add_first.
@@ -163,6 +167,8 @@ class ImageReplay:
             discount: 0 for a terminal step, 1 otherwise (a time-limit truncation keeps 1).
             next_image: uint8 array of image_shape, the frame after the step.
             next_state: float array (state_dim,) after the step, or None when state_dim is 0.
+            label: the expert's command for the frame the step started from (label_dim,), or
+                None when label_dim is 0.
         """
         if not self._open:
             raise ValueError("add() needs an open episode: call add_first() first "
@@ -173,9 +179,10 @@ class ImageReplay:
         if not 0.0 <= discount <= 1.0:
             raise ValueError(f"discount must be in [0, 1], got {discount}")
         next_image, next_state = self._check_image(next_image), self._check_state(next_state)
+        label = self._check_optional(label, self.label_dim, "label")
         p = self._pos
         self._write_frame(next_image, next_state)
-        self._action[p], self._reward[p], self._discount[p] = action, reward, discount
+        self._action[p], self._reward[p], self._discount[p], self._label[p] = action, reward, discount, label
         self._valid[p] = True
         self._open = discount > 0.0
 
@@ -199,13 +206,18 @@ class ImageReplay:
 
     def _check_state(self, state):
         """Returns state as float32 (state_dim,), an empty row when state_dim is 0."""
-        if self.state_dim == 0:
-            if state is not None:
-                raise ValueError("this buffer stores no state (state_dim=0) but a state was given")
+        return self._check_optional(state, self.state_dim, "state")
+
+    @classmethod
+    def _check_optional(cls, value, width, name):
+        """Returns a stored-if-configured vector as float32 (width,), an empty row when width is 0."""
+        if width == 0:
+            if value is not None:
+                raise ValueError(f"this buffer stores no {name} ({name}_dim=0) but a {name} was given")
             return np.zeros(0, np.float32)
-        if state is None:
-            raise ValueError(f"a state of shape ({self.state_dim},) is required (state_dim={self.state_dim})")
-        return self._check_vector(state, self.state_dim, "state")
+        if value is None:
+            raise ValueError(f"a {name} of shape ({width},) is required ({name}_dim={width})")
+        return cls._check_vector(value, width, name)
 
     @staticmethod
     def _check_vector(value, width, name):
@@ -243,8 +255,9 @@ class ImageReplay:
 
         Returns:
             dict of image (B,H,W,C) uint8, state (B,state_dim) float32 (only if state_dim > 0),
-            action (B,A), reward (B,) = sum_j gamma^j r_{i+j}, discount (B,) = gamma^k times the
-            per-step discounts, next_image and next_state k steps later.
+            action (B,A), label (B,label_dim) (only if label_dim > 0), reward (B,) =
+            sum_j gamma^j r_{i+j}, discount (B,) = gamma^k times the per-step discounts,
+            next_image and next_state k steps later.
         """
         if n_step < 1:
             raise ValueError(f"n_step must be at least 1, got {n_step}")
@@ -258,6 +271,8 @@ class ImageReplay:
                  "reward": reward, "discount": discount, "next_image": self._frame[nxt]}
         if self.state_dim:
             batch["state"], batch["next_state"] = self._state[idx], self._state[nxt]
+        if self.label_dim:
+            batch["label"] = self._label[idx]
         return batch
 
     def _n_step(self, idx, n_step, gamma):
@@ -290,7 +305,7 @@ class ImageReplay:
         meta = {"magic": np.array(_MAGIC), "version": np.array(_VERSION),
                 "capacity": np.array(self.capacity), "image_shape": np.array(self.image_shape),
                 "action_dim": np.array(self.action_dim), "state_dim": np.array(self.state_dim),
-                "pos": np.array(self._pos), "open": np.array(self._open),
+                "label_dim": np.array(self.label_dim), "pos": np.array(self._pos), "open": np.array(self._open),
                 "size": np.array(self._size)}
         tmp = path + ".tmp"
         with open(tmp, "wb") as f:   # a file object, so np.savez adds no .npz suffix
@@ -322,14 +337,16 @@ class ImageReplay:
         if "magic.npy" not in archive.namelist() or str(_read_small(archive, "magic")) != _MAGIC:
             raise ValueError("not an ImageReplay file")
         meta = {name: _read_small(archive, name) for name in _META_FIELDS}
-        if int(meta["version"]) != _VERSION:
-            raise ValueError(f"version {int(meta['version'])} is not the supported {_VERSION}")
+        version = int(meta["version"])
+        if version not in (1, _VERSION):
+            raise ValueError(f"version {version} is not one of the supported 1 and {_VERSION}")
+        label_dim = int(_read_small(archive, "label_dim")) if version >= 2 else 0
         buffer = cls(int(meta["capacity"]), tuple(meta["image_shape"]), int(meta["action_dim"]),
-                     int(meta["state_dim"]), memory_fraction)
+                     int(meta["state_dim"]), label_dim, memory_fraction)
         size, pos = int(meta["size"]), int(meta["pos"])
         if not 0 <= size <= buffer.capacity or not 0 <= pos < buffer.capacity:
             raise ValueError(f"inconsistent pointers: size {size}, pos {pos}, capacity {buffer.capacity}")
-        for name in _RING_FIELDS:
+        for name in _RING_FIELDS if version >= 2 else (f for f in _RING_FIELDS if f != "label"):
             with archive.open(name + ".npy") as f:
                 _read_into(f, getattr(buffer, "_" + name)[:size], name)
         buffer._pos, buffer._open, buffer._size = pos, bool(meta["open"]), size

@@ -109,17 +109,25 @@ def _cpu_model() -> str:
 
 
 class Logger:
-    """Scalars to metrics.csv and TensorBoard."""
+    """Scalars to metrics.csv and TensorBoard.
 
-    def __init__(self, logdir: str):
+    Args:
+      logdir: the run directory.
+      resumed_step: for a resumed run, the env step of the checkpoint it continues from: what a kill
+        logged after that checkpoint is dropped, as the resumed run logs those steps again.
+    """
+
+    def __init__(self, logdir: str, resumed_step: int = None):
         from torch.utils.tensorboard import SummaryWriter
         path = os.path.join(logdir, "metrics.csv")
         new = not os.path.exists(path)
+        if not new and resumed_step is not None:
+            _drop_rows_after(path, resumed_step)
         self._file = open(path, "a", newline="")
         self._csv = csv.writer(self._file)
         if new:
             self._csv.writerow(["step", "updates", "wall_s", "name", "value"])
-        self._tb = SummaryWriter(logdir)
+        self._tb = SummaryWriter(logdir, purge_step=None if resumed_step is None else resumed_step + 1)
 
     def log(self, step: int, updates: int, wall: float, scalars: dict) -> None:
         for name, value in scalars.items():
@@ -134,6 +142,18 @@ class Logger:
         self._tb.close()
 
 
+def _drop_rows_after(path: str, step: int) -> None:
+    """Rewrites metrics.csv without its rows after env step `step`, atomically."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    kept = rows[:1] + [row for row in rows[1:] if row and int(row[0]) <= step]
+    with open(f"{path}.tmp", "w", newline="") as f:
+        csv.writer(f).writerows(kept)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(f"{path}.tmp", path)
+
+
 def evaluate(env, agent, episodes: int) -> dict:
     """Noise-free episodes: mean return, success rates and mean touchdown metrics."""
     def policy(timestep):
@@ -145,22 +165,6 @@ def evaluate(env, agent, episodes: int) -> dict:
     for key in ("final_height", "lateral_error", "heading_error_deg", "sink_rate", "touchdown_x"):
         scalars[f"eval/{key}"] = summary[key]["mean"] if summary[key] else None
     return scalars
-
-
-def collect_demonstrations(env, agent, demos: ImageReplay, episodes: int) -> None:
-    """Autopilot episodes with the agent's exploration noise on the executed commands (for state
-    diversity from a fixed start); the executed commands are stored."""
-    pilot = Autopilot(env)
-    for _ in range(episodes):
-        timestep = env.reset()
-        agent.noise.reset()
-        demos.add_first(timestep.observation["image"], timestep.observation["state"])
-        while not timestep.last():
-            action = pilot(timestep) + agent.noise() * (agent.maximum - agent.minimum) / 2
-            action = np.clip(action, agent.minimum, agent.maximum)
-            timestep = env.step(action)
-            demos.add(action, timestep.reward, timestep.discount, timestep.observation["image"],
-                      timestep.observation["state"])
 
 
 class TrainingDiverged(RuntimeError):
@@ -197,6 +201,7 @@ class Trainer:
         self.eval_env = mjland.load(settings.task, seed=settings.seed + 10_000, **options)
         self.agent = DDPG(self.config, self.env.action_spec(), STATE_SIZE, device=device, seed=settings.seed)
         self.rng = np.random.default_rng(settings.seed)
+        self.pilot = Autopilot(self.env)   # the demonstrator, and with expert_labels the labeller
         self.step = self.episodes = 0
         self.wall_offset = 0.0
         self.next_eval, self.next_checkpoint = settings.eval_every, settings.checkpoint_every
@@ -206,8 +211,9 @@ class Trainer:
         if resume:
             self._restore()
         else:
-            self.replay = ImageReplay(self.config.replay_capacity, state_dim=STATE_SIZE)
-            self.demos = ImageReplay(max(1, self.config.demo_episodes * 600), state_dim=STATE_SIZE) \
+            labels = dict(state_dim=STATE_SIZE, label_dim=len(self.agent.minimum) if config.expert_labels else 0)
+            self.replay = ImageReplay(self.config.replay_capacity, **labels)
+            self.demos = ImageReplay(max(1, self.config.demo_episodes * 600), **labels) \
                 if self.config.demo_episodes else None
         self.started = time.time() - self.wall_offset   # the wall clock includes the warm start
 
@@ -258,50 +264,97 @@ class Trainer:
         self.eval_env.task.set_rng_state(state["eval_rng"])
 
     # -- the loop --------------------------------------------------------------------------
-    def warm_start(self, logger) -> None:
-        """Demonstrations into their own replay, then behaviour cloning of the actor."""
-        if not self.config.demo_episodes or len(self.demos):
+    def warm_start(self, logger, progress) -> None:
+        """Demonstrations into their own replay, behaviour cloning of the actor, then the DAgger rounds."""
+        config = self.config
+        if not config.demo_episodes or len(self.demos):
             return
-        collect_demonstrations(self.env, self.agent, self.demos, self.config.demo_episodes)
-        for i in range(self.config.bc_pretrain_updates):
-            loss = self.agent.behaviour_cloning_update(self.demos.sample(self.config.batch_size, self.rng))
+        for _ in range(config.demo_episodes):
+            self._fly(self.demos, self._demonstrator)
+        self._clone(logger, config.bc_pretrain_updates)
+        for _ in range(config.dagger_iterations):
+            for _ in range(config.dagger_episodes):
+                episode_return = self._fly(self.replay, self._learner, on_step=self._count_step)
+                self._end_episode(episode_return, logger, progress, self.settings.steps)
+            self._clone(logger, config.dagger_updates)
+
+    def _clone(self, logger, updates: int) -> None:
+        """Behaviour-cloning updates on the demonstrations and, once it holds any, the replay."""
+        config = self.config
+        replay_batch = config.batch_size - config.batch_size // 4 if len(self.replay) else 0
+        for i in range(updates):
+            batch = self.demos.sample(config.batch_size - replay_batch, self.rng)
+            if replay_batch:
+                extra = self.replay.sample(replay_batch, self.rng)
+                batch = {k: np.concatenate([batch[k], extra[k]]) for k in batch}
+            loss = self.agent.behaviour_cloning_update(batch)
             if i % 100 == 0:
-                logger.log(0, 0, 0.0, {"losses/behaviour_cloning": loss})
+                logger.log(self.step, self.agent.updates, time.time() - self.started,
+                           {"losses/behaviour_cloning": loss})
+
+    def _demonstrator(self, timestep):
+        """The autopilot's command with the agent's exploration noise on it (state diversity from a
+        fixed start; the executed command is stored), and the noise-free command as the label."""
+        command = self.pilot(timestep)
+        action = command + self.agent.noise() * (self.agent.maximum - self.agent.minimum) / 2
+        return np.clip(action, self.agent.minimum, self.agent.maximum), command
+
+    def _learner(self, timestep):
+        """The exploring actor (uniform random before learning_starts), and the autopilot's label."""
+        label = self.pilot(timestep) if self.config.expert_labels else None
+        if self.step < self.config.learning_starts:
+            return self.rng.uniform(self.agent.minimum, self.agent.maximum).astype(np.float32), label
+        return self.agent.act(timestep.observation["image"], explore=True), label
+
+    def _fly(self, replay: ImageReplay, act, on_step=None) -> float:
+        """One episode of `act(timestep) -> (action, label)` into `replay`; returns its return."""
+        timestep, episode_return = self.env.reset(), 0.0
+        self.agent.noise.reset()
+        replay.add_first(timestep.observation["image"], timestep.observation["state"])
+        while not timestep.last():
+            action, label = act(timestep)
+            timestep = self.env.step(action)
+            episode_return += timestep.reward
+            replay.add(action, timestep.reward, timestep.discount, timestep.observation["image"],
+                       timestep.observation["state"], label=label if self.config.expert_labels else None)
+            if on_step is not None:
+                on_step()
+        return episode_return
+
+    def _count_step(self) -> None:
+        self.step += 1
+
+    def _end_episode(self, episode_return: float, logger, progress, total_steps: int) -> float:
+        """Logs a finished training episode; returns the wall-clock."""
+        self.episodes += 1
+        agent, outcome = self.agent, self.env.task.outcome
+        self.recent = (self.recent + [(episode_return, outcome["landed"])])[-20:]
+        wall = time.time() - self.started
+        logger.log(self.step, agent.updates, wall, {
+            "train/return": episode_return, "train/landed": float(outcome["landed"]),
+            "train/success_rate_20": np.mean([landed for _, landed in self.recent]),
+            "train/episode_steps": outcome["steps"], "train/final_height": outcome["final_height"],
+            "train/lateral_error": outcome["lateral_error"], "train/noise_std": agent.noise.stationary_std,
+            "train/env_steps_per_s": self.step / max(wall, 1e-9), "train/updates_per_s": agent.updates / max(wall, 1e-9),
+            "replay/size": len(self.replay)})
+        progress(self.step, total_steps, wall, agent.updates, self.recent)
+        return wall
 
     def run(self, total_steps: int, logger, progress) -> None:
-        config, agent, start = self.config, self.agent, self.started
+        config, agent = self.config, self.agent
         demo_batch = config.batch_size // 4 if self.demos is not None else 0
         budget = self.settings.wall_budget_s
         out_of_time = False
+
+        def train_step():
+            self.step += 1
+            if self.step >= config.learning_starts and self.step % config.update_every == 0 and len(self.replay):
+                self._update(logger, demo_batch)
+
         while self.step < total_steps and not out_of_time:
-            timestep, episode_return = self.env.reset(), 0.0
-            agent.noise.reset()
-            self.replay.add_first(timestep.observation["image"], timestep.observation["state"])
-            while not timestep.last():
-                if self.step < config.learning_starts:
-                    action = self.rng.uniform(agent.minimum, agent.maximum).astype(np.float32)
-                else:
-                    action = agent.act(timestep.observation["image"], explore=True)
-                timestep = self.env.step(action)
-                episode_return += timestep.reward
-                self.step += 1
-                self.replay.add(action, timestep.reward, timestep.discount, timestep.observation["image"],
-                                timestep.observation["state"])
-                if self.step >= config.learning_starts and self.step % config.update_every == 0 and len(self.replay):
-                    self._update(logger, start, demo_batch)
-            self.episodes += 1
-            outcome = self.env.task.outcome
-            self.recent = (self.recent + [(episode_return, outcome["landed"])])[-20:]
-            wall = time.time() - start
+            episode_return = self._fly(self.replay, self._learner, on_step=train_step)
+            wall = self._end_episode(episode_return, logger, progress, total_steps)
             out_of_time = budget is not None and wall >= budget
-            logger.log(self.step, agent.updates, wall, {
-                "train/return": episode_return, "train/landed": float(outcome["landed"]),
-                "train/success_rate_20": np.mean([landed for _, landed in self.recent]),
-                "train/episode_steps": outcome["steps"], "train/final_height": outcome["final_height"],
-                "train/lateral_error": outcome["lateral_error"], "train/noise_std": agent.noise.stationary_std,
-                "train/env_steps_per_s": self.step / max(wall, 1e-9), "train/updates_per_s": agent.updates / max(wall, 1e-9),
-                "replay/size": len(self.replay)})
-            progress(self.step, total_steps, wall, agent.updates, self.recent)
             if self.step >= self.next_eval or self.step >= total_steps or out_of_time:
                 scalars = evaluate(self.eval_env, agent, self.settings.eval_episodes)
                 logger.log(self.step, agent.updates, wall, scalars)
@@ -311,7 +364,7 @@ class Trainer:
                 self.next_checkpoint = (self.step // self.settings.checkpoint_every + 1) * self.settings.checkpoint_every
                 self.save(wall)
         if self.replay_file != f"replay-{self.step}.npz":   # not saved at this step already
-            self.save(time.time() - start)
+            self.save(time.time() - self.started)
 
     def _keep_if_best(self, scalars: dict) -> None:
         score = (scalars["eval/success_rate"], scalars["eval/return"])
@@ -320,7 +373,7 @@ class Trainer:
             ckpt.save_policy(os.path.join(self.logdir, "policy_best.pt"), self.agent, self.settings.task,
                              step=self.step, evaluation=scalars)
 
-    def _update(self, logger, start, demo_batch) -> None:
+    def _update(self, logger, demo_batch) -> None:
         config = self.config
         batch = self.replay.sample(config.batch_size - demo_batch, self.rng, config.n_step, config.gamma)
         demos = (self.demos.sample(demo_batch, self.rng, config.n_step, config.gamma)
@@ -330,7 +383,7 @@ class Trainer:
             raise TrainingDiverged(f"non-finite loss at env step {self.step}, update {self.agent.updates}: "
                                    f"{metrics}; the last good checkpoint in {self.logdir} is intact")
         if self.agent.updates % 100 == 0:
-            logger.log(self.step, self.agent.updates, time.time() - start,
+            logger.log(self.step, self.agent.updates, time.time() - self.started,
                        {f"losses/{k}" if "loss" in k else f"q/{k}": v for k, v in metrics.items()})
 
 
@@ -399,9 +452,9 @@ def train(settings: RunSettings, config: Config, logdir: str, resume: bool = Fal
     prepare_logdir(logdir, settings, config, resume)
     torch.manual_seed(settings.seed)
     trainer = Trainer(settings, config, logdir, resume)
-    logger = Logger(logdir)
+    logger = Logger(logdir, resumed_step=trainer.step if resume else None)
     try:
-        trainer.warm_start(logger)
+        trainer.warm_start(logger, progress)
         trainer.run(settings.steps, logger, progress)
     finally:
         logger.close()
