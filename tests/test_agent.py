@@ -4,6 +4,7 @@ import csv
 import dataclasses
 import os
 
+import dm_env
 import numpy as np
 import pytest
 import torch
@@ -388,3 +389,20 @@ def test_dagger_rounds_fly_the_actor_and_store_the_autopilots_labels(tmp_path):
     assert not np.allclose(trainer.demos._action[:len(trainer.demos)], trainer.demos._label[:len(trainer.demos)])
     # The round's episode counts as training env steps: it alone already passes steps=1.
     assert trainer.step == len(trainer.replay) > 1 and trainer.episodes == 1
+
+
+def test_frame_stacked_actor_trains_and_acts_on_the_last_frames(tmp_path):
+    config = preset("dagger", **dict(TINY, demo_episodes=1, bc_pretrain_updates=3, dagger_iterations=0,
+                                     frame_stack=2))
+    train.train(_settings(steps=60), config, str(tmp_path / "run"), progress=_quiet)
+    env = mjland.load("land_case1")
+    policy = mjland.load_policy(str(tmp_path / "run" / "policy.pt"), env)
+    assert policy.actor.encoder.net[0].in_channels == 2
+    start = env.reset()
+    after = env.step(policy(start))
+    policy(start)
+    moving = policy(after)                                  # sees the start frame, then this one
+    standing = policy(after._replace(step_type=dm_env.StepType.FIRST))   # this frame twice
+    assert not np.allclose(moving, standing)
+    with pytest.raises(ValueError, match="frame_stack must be at least 1"):
+        DDPG(dataclasses.replace(config, frame_stack=0), SPEC, 21)

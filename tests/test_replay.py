@@ -1,10 +1,12 @@
 """ImageReplay: uint8 frames stored once, ring wraparound, terminal vs truncation, n-step, memory
 check, checkpoints and bad input."""
 
+import dm_env
 import numpy as np
 import pytest
 
 from mjland.agent import replay
+from mjland.agent.frames import FrameStack
 from mjland.agent.replay import ImageReplay
 
 SHAPE = (4, 4, 1)
@@ -300,3 +302,33 @@ def test_version_1_files_load_without_labels(tmp_path):
     assert loaded.label_dim == 0
     _assert_same_batches(buffer.sample(32, np.random.default_rng(2), n_step=2),
                          loaded.sample(32, np.random.default_rng(2), n_step=2))
+
+
+@pytest.mark.parametrize("capacity", [60, 23])   # 23: the ring has overwritten the start of episode 0
+def test_frame_stacks_stay_in_their_episode_and_match_acting(capacity):
+    """Each stacked image holds its frame and the k - 1 before it in its episode, the first frame kept
+    standing in for earlier ones, exactly as FrameStack builds them while acting."""
+    buffer = ImageReplay(capacity, image_shape=SHAPE, action_dim=1)
+    stacks = {}
+    for episode, length in enumerate([4, 7, 2, 9]):
+        frames = FrameStack(3)
+        timestep = dm_env.restart({"image": _frame(episode, 0)})
+        stacks[(episode, 0)] = frames(timestep)
+        buffer.add_first(_frame(episode, 0))
+        for step in range(1, length + 1):
+            timestep = dm_env.transition(0.0, {"image": _frame(episode, step)})
+            stacks[(episode, step)] = frames(timestep)
+            buffer.add([0.0], 0.0, 1.0, _frame(episode, step))
+    kept_episodes, kept_steps = _tags(buffer._frame)
+    first_kept = {e: min(s for ke, s in zip(kept_episodes, kept_steps) if ke == e) for e in set(kept_episodes)}
+    batch = buffer.sample(200, np.random.default_rng(3), n_step=2, frame_stack=3)
+    for key in ("image", "next_image"):
+        assert batch[key].shape == (200, 4, 4, 3)
+        for stack in batch[key]:
+            episodes, steps = _tags(np.moveaxis(stack, -1, 0)[..., None])
+            episode, step, first = episodes[-1], steps[-1], first_kept[episodes[-1]]
+            assert list(episodes) == [episode] * 3
+            assert list(steps) == [max(step - 2, first), max(step - 1, first), step]
+            if first == 0:   # the whole episode is kept: the stack it was acted on
+                np.testing.assert_array_equal(stack, stacks[(episode, step)])
+    assert capacity == 60 or first_kept[0] > 0

@@ -29,6 +29,7 @@ class Config:
     # Networks.
     conv_channels: tuple = (32, 32, 32)
     downsample: int = 1                 # 2: average-pool the 128x128 image to 64x64 inside the actor
+    frame_stack: int = 1                # the networks read the last k images (rates from differences)
     actor_hidden: tuple = (200, 200)
     critic_hidden: tuple = (200, 200)
     critic_input: str = "image"         # "image" (paper) or "state" (asymmetric actor-critic)

@@ -37,7 +37,7 @@ def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> 
 
 
 def build_actor(config, minimum, maximum) -> Actor:
-    encoder = ConvEncoder(config.conv_channels, IMAGE_SIZE, config.downsample)
+    encoder = ConvEncoder(config.conv_channels, IMAGE_SIZE, config.downsample, config.frame_stack)
     return Actor(encoder, config.actor_hidden, minimum, maximum)
 
 
@@ -55,6 +55,8 @@ class DDPG:
         self.config, self.device = config, torch.device(device)
         if config.critic_input not in ("image", "state"):
             raise ValueError(f"critic_input must be 'image' or 'state', got {config.critic_input!r}")
+        if config.frame_stack < 1:
+            raise ValueError(f"frame_stack must be at least 1, got {config.frame_stack}")
         if config.shared_encoder and config.critic_input != "image":
             raise ValueError("shared_encoder needs critic_input='image' (it shares the critic's image encoder)")
         torch.manual_seed(seed)
@@ -77,7 +79,7 @@ class DDPG:
         if self.config.critic_input == "state":
             return StateCritic(state_dim, self.config.critic_hidden, action_dim)
         encoder = (self.actor.encoder if self.config.shared_encoder else
-                   ConvEncoder(self.config.conv_channels, IMAGE_SIZE, self.config.downsample))
+                   ConvEncoder(self.config.conv_channels, IMAGE_SIZE, self.config.downsample, self.config.frame_stack))
         return ImageCritic(encoder, self.config.critic_hidden, action_dim)
 
     def _policy_q(self, t: dict, critic_input: torch.Tensor) -> tuple:
@@ -92,7 +94,7 @@ class DDPG:
 
     # -- acting ------------------------------------------------------------------------
     def act(self, image: np.ndarray, explore: bool) -> np.ndarray:
-        """Six commands for one (128, 128, 1) uint8 image; OU noise added when exploring."""
+        """Six commands for one (128, 128, frame_stack) uint8 image stack; OU noise added when exploring."""
         with torch.no_grad():
             action = self.actor(torch.as_tensor(image[None], device=self.device))[0].cpu().numpy()
         if explore:

@@ -18,21 +18,23 @@ from torch.nn import functional as F
 
 
 class ConvEncoder(nn.Module):
-    """3 x [conv 5x5 stride 2 -> max-pool 2x2 -> ReLU]; optional 2x2 average downsampling first."""
+    """3 x [conv 5x5 stride 2 -> max-pool 2x2 -> ReLU]; optional 2x2 average downsampling first.
+    `frames` stacked greyscale images enter as that many input channels."""
 
-    def __init__(self, channels=(32, 32, 32), image_size=128, downsample=1):
+    def __init__(self, channels=(32, 32, 32), image_size=128, downsample=1, frames=1):
         super().__init__()
-        layers, in_channels = [], 1
+        layers, in_channels = [], frames
         for out_channels in channels:
             layers += [nn.Conv2d(in_channels, out_channels, 5, stride=2, padding=2), nn.MaxPool2d(2), nn.ReLU()]
             in_channels = out_channels
         self.downsample = downsample
         self.net = nn.Sequential(*layers)
         with torch.no_grad():
-            self.out_features = self.net(torch.zeros(1, 1, image_size // downsample, image_size // downsample)).numel()
+            self.out_features = self.net(torch.zeros(1, frames, image_size // downsample,
+                                                     image_size // downsample)).numel()
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
-        x = image.permute(0, 3, 1, 2).float() / 255.0       # (B, H, W, 1) uint8 -> (B, 1, H, W) float
+        x = image.permute(0, 3, 1, 2).float() / 255.0       # (B, H, W, k) uint8 -> (B, k, H, W) float
         if self.downsample > 1:
             x = F.avg_pool2d(x, self.downsample)
         return self.net(x).flatten(1)

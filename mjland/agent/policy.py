@@ -5,6 +5,7 @@ import torch
 
 from mjland.agent.checkpoint import load_policy_file
 from mjland.agent.ddpg import build_actor
+from mjland.agent.frames import FrameStack
 
 
 class ActorPolicy:
@@ -23,7 +24,8 @@ class ActorPolicy:
         except RuntimeError as error:
             raise ValueError(f"{path}: actor weights do not match its config: {error}") from error
         self.actor.eval()
+        self.frames = FrameStack(policy["config"].frame_stack)
 
     def __call__(self, timestep) -> np.ndarray:
         with torch.no_grad():
-            return self.actor(torch.as_tensor(timestep.observation["image"][None]))[0].numpy()
+            return self.actor(torch.as_tensor(self.frames(timestep)[None]))[0].numpy()

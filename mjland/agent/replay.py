@@ -241,7 +241,7 @@ class ImageReplay:
 
     # -- sampling -------------------------------------------------------------------------------
 
-    def sample(self, batch_size, rng, n_step=1, gamma=0.99):
+    def sample(self, batch_size, rng, n_step=1, gamma=0.99, frame_stack=1):
         """Draws transitions uniformly among the valid ones, with n-step returns.
 
         The n-step chain stops early at a terminal step (its reward included, discount 0) and
@@ -252,9 +252,13 @@ class ImageReplay:
             rng: np.random.Generator that draws the indices.
             n_step: the most steps k summed per transition.
             gamma: per-step discount factor.
+            frame_stack: images per observation k: each image and next_image is the frame with the
+                k - 1 before it in its episode, oldest first along the last axis, the episode's
+                first frame standing in for frames before it (as `FrameStack` does while acting;
+                where the ring has overwritten an episode's start, its oldest kept frame does).
 
         Returns:
-            dict of image (B,H,W,C) uint8, state (B,state_dim) float32 (only if state_dim > 0),
+            dict of image (B,H,W,k*C) uint8, state (B,state_dim) float32 (only if state_dim > 0),
             action (B,A), label (B,label_dim) (only if label_dim > 0), reward (B,) =
             sum_j gamma^j r_{i+j}, discount (B,) = gamma^k times the per-step discounts,
             next_image and next_state k steps later.
@@ -267,13 +271,25 @@ class ImageReplay:
                              "successor in one episode); the buffer holds none")
         idx = starts[rng.integers(0, len(starts), size=batch_size)]
         reward, discount, nxt = self._n_step(idx, n_step, gamma)
-        batch = {"image": self._frame[idx], "action": self._action[idx],
-                 "reward": reward, "discount": discount, "next_image": self._frame[nxt]}
+        batch = {"image": self._stacked(idx, frame_stack), "action": self._action[idx],
+                 "reward": reward, "discount": discount, "next_image": self._stacked(nxt, frame_stack)}
         if self.state_dim:
             batch["state"], batch["next_state"] = self._state[idx], self._state[nxt]
         if self.label_dim:
             batch["label"] = self._label[idx]
         return batch
+
+    def _stacked(self, idx, frames):
+        """The frames at idx with the frames - 1 before each in its episode, oldest first."""
+        if frames < 1:
+            raise ValueError(f"frame_stack must be at least 1, got {frames}")
+        slots = [idx]
+        for _ in range(frames - 1):
+            before = (slots[0] - 1) % self.capacity
+            # A valid transition from the slot before leads here: the same episode. Else the
+            # episode's first frame stands in (a wrapped ring's latest slot is never valid).
+            slots.insert(0, np.where(self._valid[before], before, slots[0]))
+        return np.concatenate([self._frame[s] for s in slots], axis=-1)
 
     def _n_step(self, idx, n_step, gamma):
         """Returns the n-step reward, discount and index of the frame k steps after idx."""

@@ -30,6 +30,7 @@ import mjland
 from mjland.agent import checkpoint as ckpt
 from mjland.agent.config import PRESETS, Config, preset, from_saved
 from mjland.agent.ddpg import DDPG
+from mjland.agent.frames import FrameStack
 from mjland.agent.replay import ImageReplay
 from mjland.autopilot import Autopilot
 from mjland.evaluate import fly, summarise
@@ -156,8 +157,10 @@ def _drop_rows_after(path: str, step: int) -> None:
 
 def evaluate(env, agent, episodes: int) -> dict:
     """Noise-free episodes: mean return, success rates and mean touchdown metrics."""
+    frames = FrameStack(agent.config.frame_stack)
+
     def policy(timestep):
-        return agent.act(timestep.observation["image"], explore=False)
+        return agent.act(frames(timestep), explore=False)
     results = [fly(env, policy) for _ in range(episodes)]
     summary = summarise([outcome for outcome, _ in results], [total for _, total in results])
     scalars = {"eval/return": summary["return_mean"], "eval/success_rate": summary["success_rate"],
@@ -202,6 +205,7 @@ class Trainer:
         self.agent = DDPG(self.config, self.env.action_spec(), STATE_SIZE, device=device, seed=settings.seed)
         self.rng = np.random.default_rng(settings.seed)
         self.pilot = Autopilot(self.env)   # the demonstrator, and with expert_labels the labeller
+        self.frames = FrameStack(config.frame_stack)   # what the actor sees while training
         self.step = self.episodes = 0
         self.wall_offset = 0.0
         self.next_eval, self.next_checkpoint = settings.eval_every, settings.checkpoint_every
@@ -283,9 +287,9 @@ class Trainer:
         config = self.config
         replay_batch = config.batch_size - config.batch_size // 4 if len(self.replay) else 0
         for i in range(updates):
-            batch = self.demos.sample(config.batch_size - replay_batch, self.rng)
+            batch = self.demos.sample(config.batch_size - replay_batch, self.rng, frame_stack=config.frame_stack)
             if replay_batch:
-                extra = self.replay.sample(replay_batch, self.rng)
+                extra = self.replay.sample(replay_batch, self.rng, frame_stack=config.frame_stack)
                 batch = {k: np.concatenate([batch[k], extra[k]]) for k in batch}
             loss = self.agent.behaviour_cloning_update(batch)
             if i % 100 == 0:
@@ -304,7 +308,7 @@ class Trainer:
         label = self.pilot(timestep) if self.config.expert_labels else None
         if self.step < self.config.learning_starts:
             return self.rng.uniform(self.agent.minimum, self.agent.maximum).astype(np.float32), label
-        return self.agent.act(timestep.observation["image"], explore=True), label
+        return self.agent.act(self.frames(timestep), explore=True), label
 
     def _fly(self, replay: ImageReplay, act, on_step=None) -> float:
         """One episode of `act(timestep) -> (action, label)` into `replay`; returns its return."""
@@ -375,8 +379,9 @@ class Trainer:
 
     def _update(self, logger, demo_batch) -> None:
         config = self.config
-        batch = self.replay.sample(config.batch_size - demo_batch, self.rng, config.n_step, config.gamma)
-        demos = (self.demos.sample(demo_batch, self.rng, config.n_step, config.gamma)
+        batch = self.replay.sample(config.batch_size - demo_batch, self.rng, config.n_step, config.gamma,
+                                   config.frame_stack)
+        demos = (self.demos.sample(demo_batch, self.rng, config.n_step, config.gamma, config.frame_stack)
                  if demo_batch else None)
         metrics = self.agent.update(batch, demos)
         if not all(math.isfinite(v) for v in metrics.values()):
