@@ -306,9 +306,10 @@ class Trainer:
     def _learner(self, timestep):
         """The exploring actor (uniform random before learning_starts), and the autopilot's label."""
         label = self.pilot(timestep) if self.config.expert_labels else None
+        observation = self.frames(timestep)   # every step, so the stack stays current
         if self.step < self.config.learning_starts:
             return self.rng.uniform(self.agent.minimum, self.agent.maximum).astype(np.float32), label
-        return self.agent.act(self.frames(timestep), explore=True), label
+        return self.agent.act(observation, explore=True), label
 
     def _fly(self, replay: ImageReplay, act, on_step=None) -> float:
         """One episode of `act(timestep) -> (action, label)` into `replay`; returns its return."""
