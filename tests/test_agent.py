@@ -215,6 +215,9 @@ def test_bad_runs_are_refused_with_the_reason(tmp_path):
         preset("slow")
     with pytest.raises(ValueError, match="n_steps"):
         preset("fast", n_steps=3)
+    with pytest.raises(ValueError, match="dagger_iterations needs expert_labels"):
+        train.train(_settings(), preset("fast", dagger_iterations=1), str(tmp_path / "unlabelled"), progress=_quiet)
+    assert not (tmp_path / "unlabelled").exists()
     corrupt = tmp_path / "run" / "checkpoint.pt"
     corrupt.write_bytes(corrupt.read_bytes()[:1000])
     with pytest.raises(ValueError, match="checkpoint.pt"):

@@ -455,6 +455,9 @@ def train(settings: RunSettings, config: Config, logdir: str, resume: bool = Fal
     """Runs (or resumes) training in `logdir`; returns the Trainer. Raises TrainingDiverged on a NaN loss."""
     if settings.task not in mjland.TASKS:
         raise ValueError(f"Unknown task {settings.task!r}; valid tasks: {', '.join(mjland.TASKS)}")
+    if config.dagger_iterations and not (config.expert_labels and config.demo_episodes):
+        raise ValueError("dagger_iterations needs expert_labels=true and demo_episodes > 0 (the rounds "
+                         "clone the autopilot's labels, starting from the demonstrations)")
     prepare_logdir(logdir, settings, config, resume)
     torch.manual_seed(settings.seed)
     trainer = Trainer(settings, config, logdir, resume)
