@@ -1,6 +1,6 @@
 """The README's results section, generated: ship a trained policy, evaluate, plot, animate.
 
-    python -m mjland.results ship --run runs/land_case3-fast-seed0 --name land_case3 [--best]
+    python -m mjland.results ship --run runs/land_case3-fast-seed0 --name land_case3 [--best | --landed_step N]
     python -m mjland.results curve --run runs/land_case1-paper-seed0
     python -m mjland.results evaluate [--tasks land_case1,land_case2] [--episodes 100]
     python -m mjland.results render
@@ -117,12 +117,18 @@ def train_commands(flags_json: dict, run_name: str) -> list:
     return [f"{base} --steps {first}"] + [f"{base} --steps {r['to_steps']} --resume" for r in resumes]
 
 
-def ship(run: str, name: str, best: bool, note: str = "") -> list:
-    """Copies the run's policy (final, or the best evaluation's) into policies/ with its flags, curve
-    and a summary (with `note` as a paragraph of its own); returns the files written."""
-    source = os.path.join(run, "policy_best.pt" if best else "policy.pt")
+def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = None) -> list:
+    """Copies the run's policy (final, the best evaluation's, or with `landed_step` the actor of that
+    step's evaluation, which landed) into policies/ with its flags, curve and a summary (with `note` as
+    a paragraph of its own); returns the files written."""
+    if best and landed_step is not None:
+        raise ValueError("--best and --landed_step choose different actors: give one")
+    source = os.path.join(run, "policy_best.pt" if best else "policy.pt" if landed_step is None
+                          else os.path.join("landed", f"policy-{landed_step}.pt"))
     if not os.path.exists(source):
-        raise ValueError(f"{source}: no such file (has the run finished{' an evaluation' if best else ''}?)")
+        kept = sorted(os.listdir(os.path.join(run, "landed"))) if os.path.isdir(os.path.join(run, "landed")) else []
+        raise ValueError(f"{source}: no such file (has the run finished{' an evaluation' if best else ''}?"
+                         + (f" landed evaluations kept: {', '.join(kept) or 'none'})" if landed_step is not None else ")"))
     flags_json = json.load(open(os.path.join(run, "flags.json")))
     policy = load_policy_file(source)
     curve = read_curve(run)
@@ -131,7 +137,9 @@ def ship(run: str, name: str, best: bool, note: str = "") -> list:
     shutil.copyfile(os.path.join(run, "flags.json"), os.path.join(POLICIES, f"{name}.flags.json"))
     curve_path = write_curve(run)
     chosen = (f"the actor of the best noise-free evaluation (env step {policy.get('step')}: highest success "
-              "rate, then return; `policy_best.pt`)" if best else f"the final actor (env step {curve[-1]['step']})")
+              "rate, then return; `policy_best.pt`)" if best else f"the final actor (env step {curve[-1]['step']})"
+              if landed_step is None else f"the actor of the evaluation at env step {policy.get('step')}, which "
+              f"landed (`landed/policy-{landed_step}.pt`)")
     lines = [f"# policies/{name}.pt", "",
              f"Image-only actor (the `{flags_json['settings']['agent']}` preset) trained on "
              f"`{flags_json['settings']['task']}`, seed {flags_json['settings']['seed']}, on "
@@ -335,7 +343,7 @@ def main(argv):
     if command == "ship":
         if not options.name:
             raise app.UsageError("ship needs --name (e.g. land_case1)")
-        for path in ship(options.run, options.name, options.best, options.note or ""):
+        for path in ship(options.run, options.name, options.best, options.note or "", options.landed_step):
             print(f"wrote {os.path.relpath(path, ROOT)}")
     elif command == "curve":
         print(f"wrote {os.path.relpath(write_curve(options.run), ROOT)}")
@@ -358,6 +366,8 @@ if __name__ == "__main__":
     flags.DEFINE_string("name", None, "Name of the shipped policy (ship): policies/<name>.pt.")
     flags.DEFINE_string("note", None, "A paragraph for the shipped policy's summary (ship).")
     flags.DEFINE_bool("best", False, "Ship the best evaluation's actor (policy_best.pt), not the final one.")
+    flags.DEFINE_integer("landed_step", None, "Ship the actor of the evaluation at this env step, which landed "
+                         "(landed/policy-<step>.pt).")
     flags.DEFINE_string("tasks", None, "Comma-separated tasks to evaluate (default: every shipped policy).")
     flags.DEFINE_integer("episodes", 100, "Episodes per seeded condition (evaluate).", lower_bound=1)
     flags.DEFINE_integer("seed", 0, "Seed of the evaluation starts and turbulence (evaluate, gif).")

@@ -293,6 +293,12 @@ def test_best_evaluation_policy_wall_budget_and_perturbed_training(tmp_path):
     assert best["step"] == trainer.step and best["evaluation"]["eval/return"] == pytest.approx(
         tuple(trainer.best_eval)[1])
     assert ckpt.load_policy_file(str(logdir / "policy.pt"))["step"] == trainer.step
+    # Evaluations with a landing keep their actor; the others do not.
+    assert not (logdir / "landed").exists() or trainer.best_eval[0] > 0
+    for rate in (0.0, 0.2):
+        trainer._keep_if_landed({"eval/success_rate": rate, "eval/return": 1.0})
+    kept = ckpt.load_policy_file(str(logdir / "landed" / f"policy-{trainer.step}.pt"))
+    assert kept["evaluation"]["eval/success_rate"] == 0.2 and len(os.listdir(logdir / "landed")) == 1
 
 
 def test_old_saved_configs_read_with_defaults_for_new_fields():

@@ -123,6 +123,15 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     assert header == dict(task="land_case1", agent="fast", seed="0") and [r["step"] for r in rows] == [4000, 8000]
     with pytest.raises(ValueError, match="policy_best.pt"):
         results.ship(str(run), "land_case1", best=True)
+    (run / "landed").mkdir()
+    shutil.copyfile(run / "policy.pt", run / "landed" / "policy-8000.pt")
+    with pytest.raises(ValueError, match="policy-4000.pt: no such file.*kept: policy-8000.pt"):
+        results.ship(str(run), "land_case1", best=False, landed_step=4000)
+    with pytest.raises(ValueError, match="give one"):
+        results.ship(str(run), "land_case1", best=True, landed_step=8000)
+    assert "which landed (`landed/policy-8000.pt`)" in open(results.ship(str(run), "land_case1", best=False,
+                                                                         landed_step=8000)[-1]).read()
+    written = results.ship(str(run), "land_case1", best=False)
 
     evaluated = results.evaluate_all(["land_case1"], episodes=2, progress=lambda line: None)
     cells = evaluated["land_case1"]

@@ -8,7 +8,9 @@ A run directory (`--logdir`, default runs/<task>-<agent>-seed<seed>) holds:
                     episode ends every --checkpoint_every env steps; replay.npz / demos.npz beside it;
   policy.pt         the actor when the run ends (`mjland.load_policy(path, env)`);
   policy_best.pt    the actor at the best evaluation so far (highest success rate, then return),
-                    as SB3's EvalCallback keeps best_model: training curves of DDPG are noisy.
+                    as SB3's EvalCallback keeps best_model: training curves of DDPG are noisy;
+  landed/policy-<step>.pt  the actor of every evaluation with a landing, for choosing by other
+                    criteria (the paper's touchdown errors) than policy_best.pt's.
 `--resume` continues from checkpoint.pt with the same flags (except --steps, which may grow).
 """
 
@@ -364,12 +366,19 @@ class Trainer:
                 scalars = evaluate(self.eval_env, agent, self.settings.eval_episodes)
                 logger.log(self.step, agent.updates, wall, scalars)
                 self._keep_if_best(scalars)
+                self._keep_if_landed(scalars)
                 self.next_eval = (self.step // self.settings.eval_every + 1) * self.settings.eval_every
             if self.step >= self.next_checkpoint:
                 self.next_checkpoint = (self.step // self.settings.checkpoint_every + 1) * self.settings.checkpoint_every
                 self.save(wall)
         if self.replay_file != f"replay-{self.step}.npz":   # not saved at this step already
             self.save(time.time() - self.started)
+
+    def _keep_if_landed(self, scalars: dict) -> None:
+        if scalars["eval/success_rate"] > 0:
+            os.makedirs(os.path.join(self.logdir, "landed"), exist_ok=True)
+            ckpt.save_policy(os.path.join(self.logdir, "landed", f"policy-{self.step}.pt"), self.agent,
+                             self.settings.task, step=self.step, evaluation=scalars)
 
     def _keep_if_best(self, scalars: dict) -> None:
         score = (scalars["eval/success_rate"], scalars["eval/return"])
