@@ -114,7 +114,13 @@ def train_commands(flags_json: dict, run_name: str) -> list:
     if run_name != f"{settings['task']}-{settings['agent']}-seed{settings['seed']}":
         parts.append(f"--logdir runs/{run_name}")
     base = " ".join(parts)
-    return [f"{base} --steps {first}"] + [f"{base} --steps {r['to_steps']} --resume" for r in resumes]
+
+    def budget(seconds):
+        return f" --wall_budget_s {seconds:g}" if seconds is not None else ""
+    # Resumes recorded before the wall budget was kept in the record ran with the first one's.
+    return [f"{base} --steps {first}{budget(settings['wall_budget_s'])}"] + [
+        f"{base} --steps {r['to_steps']}{budget(r.get('wall_budget_s', settings['wall_budget_s']))} --resume"
+        for r in resumes]
 
 
 def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = None) -> list:

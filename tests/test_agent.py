@@ -312,17 +312,22 @@ def test_old_saved_configs_read_with_defaults_for_new_fields():
 
 
 def test_resume_records_the_steps_of_each_leg(tmp_path):
-    """Also: a run written before a setting existed (here `perturb`) resumes with its default."""
+    """Each leg's steps and wall budget are recorded, and the shipped summary's commands repeat them.
+    Also: a run written before a setting existed (here `perturb`) resumes with its default."""
     import json
+    from mjland.results import train_commands
     logdir = str(tmp_path / "run")
-    train.train(_settings(steps=30), _config(), logdir, progress=_quiet)
+    train.train(_settings(steps=30, wall_budget_s=600.0), _config(), logdir, progress=_quiet)
     flags_path = os.path.join(logdir, "flags.json")
     older = json.load(open(flags_path))
     del older["settings"]["perturb"]
     json.dump(older, open(flags_path, "w"))
     train.train(_settings(steps=60), _config(), logdir, resume=True, progress=_quiet)
     saved = json.load(open(os.path.join(logdir, "flags.json")))
-    assert saved["settings"]["steps"] == 60 and saved["resumes"] == [dict(from_steps=30, to_steps=60)]
+    assert saved["settings"]["steps"] == 60
+    assert saved["resumes"] == [dict(from_steps=30, to_steps=60, wall_budget_s=None)]
+    first, resumed = train_commands(saved, "run")
+    assert first.endswith("--steps 30 --wall_budget_s 600") and resumed.endswith("--steps 60 --resume")
 
 
 def test_downsampling_encodes_the_average_pooled_image():

@@ -10,6 +10,7 @@ import pytest
 import mjland
 from mjland.agent.checkpoint import load_policy_file
 from mjland.evaluate import fly
+from mjland.results import PAPER
 
 POLICIES = sorted((pathlib.Path(__file__).resolve().parents[1] / "policies").glob("*.pt"))
 CASE_POLICIES = [p for p in POLICIES if load_policy_file(str(p))["task"] != "land_random"]
@@ -29,7 +30,9 @@ def test_shipped_policy_lands_its_task(path):
     env = mjland.load(task, seed=0)
     outcome, _ = fly(env, mjland.load_policy(str(path), env))
     assert outcome["landed"], outcome
-    assert outcome["final_height"] < 0.2 and outcome["lateral_error"] < 0.5
+    # The paper's numbers for its case (section 5.3-5.4), which every shipped case policy meets.
+    paper_height, paper_lateral = PAPER[task]
+    assert outcome["final_height"] < paper_height and outcome["lateral_error"] < paper_lateral, outcome
 
 
 def test_generalist_lands_its_share_of_random_starts():

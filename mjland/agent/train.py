@@ -436,7 +436,8 @@ def prepare_logdir(logdir: str, settings: RunSettings, config: Config, resume: b
             raise ValueError(f"--resume: flags differ from the run in {logdir}: "
                              + _differences({k: before.get(k) for k in changed}, {k: now.get(k) for k in changed}))
         # The record keeps the steps asked for first and those of every resume.
-        saved.setdefault("resumes", []).append(dict(from_steps=saved["settings"]["steps"], to_steps=settings.steps))
+        saved.setdefault("resumes", []).append(dict(from_steps=saved["settings"]["steps"], to_steps=settings.steps,
+                                                    wall_budget_s=settings.wall_budget_s))
         saved["settings"].update(steps=settings.steps, device=settings.device)
         _atomic_json(saved, flags_path)
     elif os.path.exists(os.path.join(logdir, "checkpoint.pt")):
