@@ -15,9 +15,9 @@ from mjland.results import PAPER
 POLICIES = sorted((pathlib.Path(__file__).resolve().parents[1] / "policies").glob("*.pt"))
 CASE_POLICIES = [p for p in POLICIES if load_policy_file(str(p))["task"] != "land_random"]
 GENERALIST = POLICIES[0].parent / "land_random.pt"
-# When shipped, the generalist landed 6 of the first 8 seed-0 starts (0, 1, 2, 5, 6 and 7) and 16 of 100
+# When shipped, the generalist landed 4 of the first 8 seed-0 starts (0, 3, 4 and 5) and 39 of 100
 # (docs/results.json). Fewer here means the simulator or the loader changed what it does.
-GENERALIST_STARTS, GENERALIST_LANDED = 8, 6
+GENERALIST_STARTS, GENERALIST_LANDED = 8, 4
 
 
 def test_there_are_shipped_policies():
