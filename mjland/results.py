@@ -129,12 +129,16 @@ def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = Non
     a paragraph of its own); returns the files written."""
     if best and landed_step is not None:
         raise ValueError("--best and --landed_step choose different actors: give one")
-    source = os.path.join(run, "policy_best.pt" if best else "policy.pt" if landed_step is None
-                          else os.path.join("landed", f"policy-{landed_step}.pt"))
+    if landed_step is not None:
+        source = os.path.join(run, "landed", f"policy-{landed_step}.pt")
+        landed = os.path.dirname(source)
+        kept = sorted(os.listdir(landed)) if os.path.isdir(landed) else []
+        hint = f"landed evaluations kept: {', '.join(kept) or 'none'}"
+    else:
+        source = os.path.join(run, "policy_best.pt" if best else "policy.pt")
+        hint = f"has the run finished{' an evaluation' if best else ''}?"
     if not os.path.exists(source):
-        kept = sorted(os.listdir(os.path.join(run, "landed"))) if os.path.isdir(os.path.join(run, "landed")) else []
-        raise ValueError(f"{source}: no such file (has the run finished{' an evaluation' if best else ''}?"
-                         + (f" landed evaluations kept: {', '.join(kept) or 'none'})" if landed_step is not None else ")"))
+        raise ValueError(f"{source}: no such file ({hint})")
     flags_json = json.load(open(os.path.join(run, "flags.json")))
     policy = load_policy_file(source)
     curve = read_curve(run)
@@ -142,10 +146,13 @@ def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = Non
     shutil.copyfile(source, target)
     shutil.copyfile(os.path.join(run, "flags.json"), os.path.join(POLICIES, f"{name}.flags.json"))
     curve_path = write_curve(run)
-    chosen = (f"the actor of the best noise-free evaluation (env step {policy.get('step')}: highest success "
-              "rate, then return; `policy_best.pt`)" if best else f"the final actor (env step {curve[-1]['step']})"
-              if landed_step is None else f"the actor of the evaluation at env step {policy.get('step')}, which "
-              f"landed (`landed/policy-{landed_step}.pt`)")
+    if best:
+        chosen = (f"the actor of the best noise-free evaluation (env step {policy.get('step')}: highest success "
+                  "rate, then return; `policy_best.pt`)")
+    elif landed_step is not None:
+        chosen = f"the actor of the evaluation at env step {policy.get('step')}, which landed (`landed/policy-{landed_step}.pt`)"
+    else:
+        chosen = f"the final actor (env step {curve[-1]['step']})"
     lines = [f"# policies/{name}.pt", "",
              f"Image-only actor (the `{flags_json['settings']['agent']}` preset) trained on "
              f"`{flags_json['settings']['task']}`, seed {flags_json['settings']['seed']}, on "
