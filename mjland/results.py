@@ -1,12 +1,14 @@
 """The README's results section, generated: ship a trained policy, evaluate, plot, animate.
 
+    python -m mjland.results candidates --run runs/land_case1-dagger-perturb-seed0 [--episodes 20]
     python -m mjland.results ship --run runs/land_case3-fast-seed0 --name land_case3 [--best | --landed_step N]
     python -m mjland.results curve --run runs/land_case1-paper-seed0
     python -m mjland.results evaluate [--tasks land_case1,land_case2] [--episodes 100]
     python -m mjland.results render
     python -m mjland.results gif
 
-`ship` copies a run's policy into policies/ with its flags, its evaluation curve (docs/curves/) and a
+`candidates` flies every actor a run kept (each landed evaluation's, the best, the final) on its task's
+fixed start and on seeded starts other than the report's, to choose which to ship. `ship` copies a run's policy into policies/ with its flags, its evaluation curve (docs/curves/) and a
 summary (policies/<name>.md). `curve` keeps only the curve (a run that is not shipped, e.g. the
 `paper` preset). `evaluate` flies every shipped policy and the autopilot on the same seeded starts,
 under each CONDITION, into docs/results.json (tasks not named keep their earlier results). `render`
@@ -37,6 +39,8 @@ README = os.path.join(ROOT, "README.md")
 BEGIN, END = "<!-- results:begin (python -m mjland.results render) -->", "<!-- results:end -->"
 
 TASKS = ("land_case1", "land_case2", "land_case3", "land_random")
+REPORT_SEED = 0       # the starts of docs/results.json (evaluate)
+SELECTION_SEED = 1    # the starts actors are chosen on (candidates), not the report's
 # The paper's section 5.3-5.4, one run per case on its fixed start: final height, lateral error (m).
 PAPER = dict(land_case1=(0.17, 0.04), land_case2=(0.18, 0.5), land_case3=(0.17, 0.3))
 # name: (episodes or None for `--episodes`, perturbed starts, turbulence level). land_random draws its
@@ -181,7 +185,7 @@ def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = Non
 
 
 # -- evaluation --------------------------------------------------------------------------------
-def evaluate_all(tasks, episodes: int, seed: int = 0, progress=print) -> dict:
+def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print) -> dict:
     """Flies each task's shipped policy and the autopilot under every condition; merges the
     summaries into docs/results.json and returns its contents."""
     results = json.load(open(RESULTS_JSON)) if os.path.exists(RESULTS_JSON) else {}
@@ -210,6 +214,51 @@ def evaluate_all(tasks, episodes: int, seed: int = 0, progress=print) -> dict:
     with open(RESULTS_JSON, "w") as f:
         json.dump(dict(sorted(results.items()), episodes_seed=seed), f, indent=1)
     return results
+
+
+def candidates(run: str, episodes: int, seed: int = SELECTION_SEED) -> list:
+    """Flies each actor the run kept (landed/ by step, then policy_best.pt and policy.pt) on its task's
+    fixed start (a paper case) and on `episodes` seeded starts (perturbed around the case, or random);
+    returns one row per actor. Choose what to ship on a seed other than the report's, so that the
+    shipped actor's reported rates are not the ones it was chosen on."""
+    if seed == REPORT_SEED:
+        raise ValueError(f"seed {seed} draws the report's starts (evaluate); choose on another seed")
+    task = json.load(open(os.path.join(run, "flags.json")))["settings"]["task"]
+    landed = os.path.join(run, "landed")
+    kept = sorted(os.listdir(landed), key=lambda name: int(name[len("policy-"):-len(".pt")])) \
+        if os.path.isdir(landed) else []
+    paths = [os.path.join(landed, name) for name in kept]
+    paths += [p for p in (os.path.join(run, "policy_best.pt"), os.path.join(run, "policy.pt")) if os.path.exists(p)]
+    if not paths:
+        raise ValueError(f"{run}: no actors kept (landed/, policy_best.pt, policy.pt)")
+    rows = []
+    for path in paths:
+        row = dict(actor=os.path.relpath(path, run), step=load_policy_file(path).get("step"), fixed=None)
+        if task in PAPER:
+            row["fixed"] = evaluation.evaluate(task, path, 1)["episodes"][0]
+            height, lateral = PAPER[task]
+            row["meets_paper"] = bool(row["fixed"]["landed"] and row["fixed"]["final_height"] < height
+                                      and row["fixed"]["lateral_error"] < lateral)
+        row["starts"] = evaluation.evaluate(task, path, episodes, seed, perturb=task != "land_random")["summary"]
+        rows.append(row)
+    return rows
+
+
+def candidates_table(rows: list, seed: int) -> str:
+    """The rows of `candidates` as a markdown table."""
+    def metres(summary, key):
+        return "-" if summary is None or summary.get(key) is None else f"{summary[key]:.3g}"
+    starts = rows[0]["starts"]["episodes"]
+    lines = [f"| actor | env step | fixed start: landed | final height m | lateral error m | paper's numbers | "
+             f"landed of {starts} starts (seed {seed}) | their lateral error m, mean |", "|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        fixed, lateral = row["fixed"], row["starts"]["lateral_error"]
+        cells = [row["actor"], "-" if row["step"] is None else str(row["step"]), "-" if fixed is None else ("yes" if fixed["landed"] else "no"),
+                 metres(fixed, "final_height"), metres(fixed, "lateral_error"),
+                 "-" if fixed is None else ("met" if row["meets_paper"] else "missed"),
+                 f"{row['starts']['success_rate']:.0%}", "-" if lateral is None else f"{lateral['mean']:.3g}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 # -- rendering ---------------------------------------------------------------------------------
@@ -347,13 +396,17 @@ def landings_gif(path: str, seed: int = 0) -> int:
 
 
 def main(argv):
-    if len(argv) != 2 or argv[1] not in ("ship", "curve", "evaluate", "render", "gif"):
-        raise app.UsageError("usage: python -m mjland.results ship|curve|evaluate|render|gif [flags]")
+    commands = ("candidates", "ship", "curve", "evaluate", "render", "gif")
+    if len(argv) != 2 or argv[1] not in commands:
+        raise app.UsageError(f"usage: python -m mjland.results {'|'.join(commands)} [flags]")
     options = flags.FLAGS
     command = argv[1]
-    if command in ("ship", "curve") and not options.run:
+    if command in ("candidates", "ship", "curve") and not options.run:
         raise app.UsageError(f"{command} needs --run <run directory>")
-    if command == "ship":
+    if command == "candidates":
+        seed = SELECTION_SEED if options.seed is None else options.seed
+        print(candidates_table(candidates(options.run, options.episodes or 20, seed), seed))
+    elif command == "ship":
         if not options.name:
             raise app.UsageError("ship needs --name (e.g. land_case1)")
         for path in ship(options.run, options.name, options.best, options.note or "", options.landed_step):
@@ -365,23 +418,25 @@ def main(argv):
         unknown = sorted(set(tasks) - set(TASKS))
         if unknown:
             raise ValueError(f"--tasks: unknown {unknown}; valid: {', '.join(TASKS)}")
-        evaluate_all(tasks, options.episodes, options.seed)
+        evaluate_all(tasks, options.episodes or 100, REPORT_SEED if options.seed is None else options.seed)
         print(f"wrote {os.path.relpath(RESULTS_JSON, ROOT)}")
     elif command == "render":
         print(render())
     else:
-        frames = landings_gif(os.path.join(DOCS, "landings.gif"), options.seed)
+        frames = landings_gif(os.path.join(DOCS, "landings.gif"), REPORT_SEED if options.seed is None else options.seed)
         print(f"wrote docs/landings.gif ({frames} frames)")
 
 
 if __name__ == "__main__":
-    flags.DEFINE_string("run", None, "Run directory (ship, curve).")
+    flags.DEFINE_string("run", None, "Run directory (candidates, ship, curve).")
     flags.DEFINE_string("name", None, "Name of the shipped policy (ship): policies/<name>.pt.")
     flags.DEFINE_string("note", None, "A paragraph for the shipped policy's summary (ship).")
     flags.DEFINE_bool("best", False, "Ship the best evaluation's actor (policy_best.pt), not the final one.")
     flags.DEFINE_integer("landed_step", None, "Ship the actor of the evaluation at this env step, which landed "
                          "(landed/policy-<step>.pt).")
     flags.DEFINE_string("tasks", None, "Comma-separated tasks to evaluate (default: every shipped policy).")
-    flags.DEFINE_integer("episodes", 100, "Episodes per seeded condition (evaluate).", lower_bound=1)
-    flags.DEFINE_integer("seed", 0, "Seed of the evaluation starts and turbulence (evaluate, gif).")
+    flags.DEFINE_integer("episodes", None, "Episodes per seeded condition (evaluate: default 100) or per actor "
+                         "(candidates: default 20).", lower_bound=1)
+    flags.DEFINE_integer("seed", None, f"Seed of the starts and turbulence (evaluate, gif: default {REPORT_SEED}; "
+                         f"candidates: default {SELECTION_SEED}).")
     app.run(main)

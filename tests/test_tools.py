@@ -133,6 +133,14 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
                                                                          landed_step=8000)[-1]).read()
     written = results.ship(str(run), "land_case1", best=False)
 
+    with pytest.raises(ValueError, match="report's starts"):
+        results.candidates(str(run), episodes=2, seed=results.REPORT_SEED)
+    rows = results.candidates(str(run), episodes=2)
+    assert [r["actor"] for r in rows] == ["landed/policy-8000.pt", "policy.pt"]
+    assert all(r["fixed"]["landed"] and r["meets_paper"] and r["starts"]["episodes"] == 2 for r in rows)
+    table = results.candidates_table(rows, results.SELECTION_SEED)
+    assert "landed of 2 starts (seed 1)" in table and "| landed/policy-8000.pt | - | yes |" in table
+
     evaluated = results.evaluate_all(["land_case1"], episodes=2, progress=lambda line: None)
     cells = evaluated["land_case1"]
     assert cells["fixed start"]["policy"]["success_rate"] == 1.0           # the shipped policy lands case 1
