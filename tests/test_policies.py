@@ -11,6 +11,7 @@ import mjland
 from mjland.agent.checkpoint import load_policy_file
 from mjland.evaluate import fly
 from mjland.results import PAPER
+from mjland.tasks import PERTURBATION
 
 POLICIES = sorted((pathlib.Path(__file__).resolve().parents[1] / "policies").glob("*.pt"))
 CASE_POLICIES = [p for p in POLICIES if load_policy_file(str(p))["task"] != "land_random"]
@@ -18,6 +19,10 @@ GENERALIST = POLICIES[0].parent / "land_random.pt"
 # When shipped, the generalist landed 4 of the first 8 seed-0 starts (0, 3, 4 and 5) and 39 of 100
 # (docs/results.json). Fewer here means the simulator or the loader changed what it does.
 GENERALIST_STARTS, GENERALIST_LANDED = 8, 4
+# When shipped, each case policy landed this many of the first 8 seed-0 starts perturbed around its case
+# (docs/results.json has the rate over 100).
+PERTURBED_STARTS = 8
+PERTURBED_LANDED = dict(land_case1=6, land_case2=3, land_case3=4)
 
 
 def test_there_are_shipped_policies():
@@ -33,6 +38,15 @@ def test_shipped_policy_lands_its_task(path):
     # The paper's numbers for its case (section 5.3-5.4), which every shipped case policy meets.
     paper_height, paper_lateral = PAPER[task]
     assert outcome["final_height"] < paper_height and outcome["lateral_error"] < paper_lateral, outcome
+
+
+@pytest.mark.parametrize("path", CASE_POLICIES, ids=[p.stem for p in CASE_POLICIES])
+def test_shipped_policy_lands_its_share_of_perturbed_starts(path):
+    task = load_policy_file(str(path))["task"]
+    env = mjland.load(task, seed=0, perturbation=PERTURBATION)
+    policy = mjland.load_policy(str(path), env)
+    outcomes = [fly(env, policy)[0] for _ in range(PERTURBED_STARTS)]
+    assert sum(o["landed"] for o in outcomes) >= PERTURBED_LANDED[task], outcomes
 
 
 def test_generalist_lands_its_share_of_random_starts():

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -139,7 +140,8 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     assert [r["actor"] for r in rows] == ["landed/policy-8000.pt", "policy.pt"]
     assert all(r["fixed"]["landed"] and r["meets_paper"] and r["starts"]["episodes"] == 2 for r in rows)
     table = results.candidates_table(rows, results.SELECTION_SEED)
-    assert "landed of 2 starts (seed 1)" in table and "| landed/policy-8000.pt | - | yes |" in table
+    assert "landed of 2 starts (seed 1)" in table
+    assert re.search(r"\| landed/policy-8000\.pt \| (\d+|-) \| yes \| [\d.]+ \| [\d.]+ \| met \| \d+% \|", table), table
 
     evaluated = results.evaluate_all(["land_case1"], episodes=2, progress=lambda line: None)
     cells = evaluated["land_case1"]
