@@ -39,8 +39,10 @@ README = os.path.join(ROOT, "README.md")
 BEGIN, END = "<!-- results:begin (python -m mjland.results render) -->", "<!-- results:end -->"
 
 TASKS = ("land_case1", "land_case2", "land_case3", "land_random")
-REPORT_SEED = 0       # the starts of docs/results.json (evaluate)
-SELECTION_SEED = 1    # the starts actors are chosen on (candidates), not the report's
+# Training draws its starts from the run's seed (and seed + 10000 for its evaluations), so the report's
+# starts come from a seed no run here trains with: they are held out. Actors are chosen on yet others.
+REPORT_SEED = 100     # the starts of docs/results.json (evaluate)
+SELECTION_SEED = 1    # the starts actors are chosen on (candidates); the shipped runs all train on seed 0
 # The paper's section 5.3-5.4, one run per case on its fixed start: final height, lateral error (m).
 PAPER = dict(land_case1=(0.17, 0.04), land_case2=(0.18, 0.5), land_case3=(0.17, 0.3))
 # name: (episodes or None for `--episodes`, perturbed starts, turbulence level). land_random draws its
@@ -188,7 +190,7 @@ def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = Non
 def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print) -> dict:
     """Flies each task's shipped policy and the autopilot under every condition; merges the
     summaries into docs/results.json and returns its contents."""
-    results = json.load(open(RESULTS_JSON)) if os.path.exists(RESULTS_JSON) else {}
+    results = {}
     for task in tasks:
         if not os.path.exists(policy_path(task)):
             raise ValueError(f"{policy_path(task)}: no shipped policy for {task}")
@@ -210,10 +212,19 @@ def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print) 
                          for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot"))}
                 results[task][f"{case} fixed start"] = cells
                 progress(f"{task} | {case} fixed start | policy: landed {cells['policy']['success_rate']:.0%}")
+    # Merge with the file as it is now (an evaluation of other tasks may have finished meanwhile). One
+    # table holds one set of starts: tasks evaluated on another seed are dropped.
+    merged = json.load(open(RESULTS_JSON)) if os.path.exists(RESULTS_JSON) else {}
+    if merged.pop("episodes_seed", seed) != seed:
+        progress(f"dropped the results of {', '.join(sorted(set(merged) - set(results))) or 'no other task'}: "
+                 f"another seed")
+        merged = {}
+    merged.update(results)
     os.makedirs(DOCS, exist_ok=True)
-    with open(RESULTS_JSON, "w") as f:
-        json.dump(dict(sorted(results.items()), episodes_seed=seed), f, indent=1)
-    return results
+    with open(RESULTS_JSON + ".tmp", "w") as f:
+        json.dump(dict(sorted(merged.items()), episodes_seed=seed), f, indent=1)
+    os.replace(RESULTS_JSON + ".tmp", RESULTS_JSON)
+    return merged
 
 
 def candidates(run: str, episodes: int, seed: int = SELECTION_SEED) -> list:
@@ -362,24 +373,35 @@ def render() -> str:
 
 
 GIF_EVERY, GIF_SCALE, GIF_COLOURS = 8, 0.75, 32   # about 1 MB for four landings
+GIF_TRIES = 10   # starts flown to find a landing of the generalist
 
 
 def landings_gif(path: str, seed: int = 0) -> int:
-    """A GIF of one landing per task, two tiles a row, each flown by its shipped policy; returns the
-    frame count."""
+    """A GIF of one landing per task, two tiles a row, each flown by its shipped policy from the first
+    of the seed's starts that it lands (the fixed start for a paper case; the first start when none of
+    GIF_TRIES lands, labelled so); returns the frame count."""
     import mjland
     from PIL import Image, ImageDraw
     from mjland import replay
     tiles = []
     for task in [t for t in TASKS if os.path.exists(policy_path(t))]:
         env = mjland.load(task, seed=seed)
-        trajectory = replay.record(env, mjland.load_policy(policy_path(task), env))
+        policy = mjland.load_policy(policy_path(task), env)
+        flights = []
+        for _ in range(1 if task in PAPER else GIF_TRIES):
+            flights.append(replay.record(env, policy))
+            if flights[-1]["outcome"]["landed"]:
+                break
+        trajectory = flights[-1] if flights[-1]["outcome"]["landed"] else flights[0]
+        label = task if task in PAPER else f"{task} start {flights.index(trajectory)}"
+        if not trajectory["outcome"]["landed"]:
+            label += " (not landed)"
         frames = []
         for k, frame in enumerate(replay.frames(env, trajectory, chase_size=(180, 240), onboard_scale=1,
                                                       overlay=False)):
             if k % GIF_EVERY == 0:
                 image = Image.fromarray(frame)
-                ImageDraw.Draw(image).text((250, 8), task, fill=(255, 255, 255))
+                ImageDraw.Draw(image).text((250, 8), label, fill=(255, 255, 255))
                 frames.append(np.asarray(image))
         tiles.append(frames)
     length = max(len(t) for t in tiles)

@@ -10,19 +10,19 @@ import pytest
 import mjland
 from mjland.agent.checkpoint import load_policy_file
 from mjland.evaluate import fly
-from mjland.results import PAPER
+from mjland.results import PAPER, REPORT_SEED
 from mjland.tasks import PERTURBATION
 
 POLICIES = sorted((pathlib.Path(__file__).resolve().parents[1] / "policies").glob("*.pt"))
 CASE_POLICIES = [p for p in POLICIES if load_policy_file(str(p))["task"] != "land_random"]
 GENERALIST = POLICIES[0].parent / "land_random.pt"
-# When shipped, the generalist landed 5 of the first 8 seed-0 starts (1, 2, 3, 4 and 7; docs/results.json
+# When shipped, the generalist landed 5 of the first 8 starts of the report's seed (1 to 5; docs/results.json
 # has the rate over 100). Fewer here means the simulator or the loader changed what it does.
 GENERALIST_STARTS, GENERALIST_LANDED = 8, 5
-# When shipped, each case policy landed this many of the first 8 seed-0 starts perturbed around its case
-# (docs/results.json has the rate over 100).
+# When shipped, each case policy landed this many of the first 8 starts of the report's seed perturbed
+# around its case.
 PERTURBED_STARTS = 8
-PERTURBED_LANDED = dict(land_case1=6, land_case2=3, land_case3=4)
+PERTURBED_LANDED = dict(land_case1=6, land_case2=5, land_case3=3)
 
 
 def test_there_are_shipped_policies():
@@ -43,14 +43,14 @@ def test_shipped_policy_lands_its_task(path):
 @pytest.mark.parametrize("path", CASE_POLICIES, ids=[p.stem for p in CASE_POLICIES])
 def test_shipped_policy_lands_its_share_of_perturbed_starts(path):
     task = load_policy_file(str(path))["task"]
-    env = mjland.load(task, seed=0, perturbation=PERTURBATION)
+    env = mjland.load(task, seed=REPORT_SEED, perturbation=PERTURBATION)
     policy = mjland.load_policy(str(path), env)
     outcomes = [fly(env, policy)[0] for _ in range(PERTURBED_STARTS)]
     assert sum(o["landed"] for o in outcomes) >= PERTURBED_LANDED[task], outcomes
 
 
 def test_generalist_lands_its_share_of_random_starts():
-    env = mjland.load("land_random", seed=0)
+    env = mjland.load("land_random", seed=REPORT_SEED)
     policy = mjland.load_policy(str(GENERALIST), env)
     outcomes = [fly(env, policy)[0] for _ in range(GENERALIST_STARTS)]
     assert sum(o["landed"] for o in outcomes) >= GENERALIST_LANDED, outcomes

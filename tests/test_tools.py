@@ -167,6 +167,27 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     assert np.asarray(gif[-1])[:, width // 2 + 2:].max() == 0 and np.asarray(gif[-1])[:, :150].std() > 10
 
 
+def test_results_evaluate_merges_tasks_of_one_seed(tmp_path, monkeypatch):
+    """Evaluations of different tasks add up in docs/results.json; one of another seed replaces them."""
+    from mjland import results
+    monkeypatch.setattr(results, "DOCS", str(tmp_path))
+    monkeypatch.setattr(results, "RESULTS_JSON", str(tmp_path / "results.json"))
+    monkeypatch.setattr(results, "CONDITIONS", {"perturbed starts": (None, True, None)})
+    monkeypatch.setattr(results, "policy_path", lambda task: __file__)
+    monkeypatch.setattr(results.evaluation, "evaluate", lambda task, spec, episodes, seed, **options: dict(
+        summary=dict(episodes=episodes, success_rate=0.5)))
+    lines = []
+    results.evaluate_all(["land_case1"], 2, seed=7, progress=lines.append)
+    results.evaluate_all(["land_case2"], 2, seed=7, progress=lines.append)
+    saved = json.load(open(tmp_path / "results.json"))
+    assert sorted(saved) == ["episodes_seed", "land_case1", "land_case2"] and saved["episodes_seed"] == 7
+    results.evaluate_all(["land_case2"], 3, seed=8, progress=lines.append)
+    saved = json.load(open(tmp_path / "results.json"))
+    assert sorted(saved) == ["episodes_seed", "land_case2"] and saved["episodes_seed"] == 8
+    assert saved["land_case2"]["perturbed starts"]["policy"]["episodes"] == 3
+    assert "dropped the results of land_case1: another seed" in lines
+
+
 def test_ablation_variants_are_valid_train_commands(tmp_path):
     """Every variant's command line parses with train.py's flags into the config it describes."""
     from absl import flags
