@@ -392,8 +392,9 @@ def landings_gif(path: str, seed: int = 0) -> int:
             flights.append(replay.record(env, policy))
             if flights[-1]["outcome"]["landed"]:
                 break
-        trajectory = flights[-1] if flights[-1]["outcome"]["landed"] else flights[0]
-        label = task if task in PAPER else f"{task} start {flights.index(trajectory)}"
+        start = len(flights) - 1 if flights[-1]["outcome"]["landed"] else 0
+        trajectory = flights[start]
+        label = task if task in PAPER else f"{task} start {start}"
         if not trajectory["outcome"]["landed"]:
             label += " (not landed)"
         frames = []
