@@ -22,6 +22,7 @@ import csv
 import dataclasses
 import json
 import os
+import re
 import shutil
 
 import numpy as np
@@ -238,9 +239,10 @@ def candidates(run: str, episodes: int, seed: int = SELECTION_SEED) -> list:
         raise ValueError(f"seed {seed} draws the report's starts (evaluate); choose on another seed")
     task = json.load(open(os.path.join(run, "flags.json")))["settings"]["task"]
     landed = os.path.join(run, "landed")
-    kept = sorted(os.listdir(landed), key=lambda name: int(name[len("policy-"):-len(".pt")])) \
-        if os.path.isdir(landed) else []
-    paths = [os.path.join(landed, name) for name in kept]
+    names = os.listdir(landed) if os.path.isdir(landed) else []
+    # By step; a `.tmp` left by a killed run is not an actor.
+    steps = sorted(int(m.group(1)) for m in map(re.compile(r"policy-(\d+)\.pt").fullmatch, names) if m)
+    paths = [os.path.join(landed, f"policy-{step}.pt") for step in steps]
     paths += [p for p in (os.path.join(run, "policy_best.pt"), os.path.join(run, "policy.pt")) if os.path.exists(p)]
     if not paths:
         raise ValueError(f"{run}: no actors kept (landed/, policy_best.pt, policy.pt)")
@@ -378,7 +380,7 @@ GIF_EVERY, GIF_SCALE, GIF_COLOURS = 8, 0.75, 32   # about 1 MB for four landings
 GIF_TRIES = 10   # starts flown to find a landing of the generalist
 
 
-def landings_gif(path: str, seed: int = 0) -> int:
+def landings_gif(path: str, seed: int = REPORT_SEED) -> int:
     """A GIF of one landing per task, two tiles a row, each flown by its shipped policy from the first
     of the seed's starts that it lands (the fixed start for a paper case; the first start when none of
     GIF_TRIES lands, labelled so); returns the frame count."""
@@ -389,13 +391,14 @@ def landings_gif(path: str, seed: int = 0) -> int:
     for task in [t for t in TASKS if os.path.exists(policy_path(t))]:
         env = mjland.load(task, seed=seed)
         policy = mjland.load_policy(policy_path(task), env)
-        flights = []
-        for _ in range(1 if task in PAPER else GIF_TRIES):
-            flights.append(replay.record(env, policy))
-            if flights[-1]["outcome"]["landed"]:
+        first = None
+        for start in range(1 if task in PAPER else GIF_TRIES):
+            trajectory = replay.record(env, policy)
+            first = first or trajectory
+            if trajectory["outcome"]["landed"]:
                 break
-        start = len(flights) - 1 if flights[-1]["outcome"]["landed"] else 0
-        trajectory = flights[start]
+        else:
+            trajectory, start = first, 0
         label = task if task in PAPER else f"{task} start {start}"
         if not trajectory["outcome"]["landed"]:
             label += " (not landed)"
@@ -426,6 +429,7 @@ def main(argv):
         raise app.UsageError(f"usage: python -m mjland.results {'|'.join(commands)} [flags]")
     options = flags.FLAGS
     command = argv[1]
+    report_seed = REPORT_SEED if options.seed is None else options.seed
     if command in ("candidates", "ship", "curve") and not options.run:
         raise app.UsageError(f"{command} needs --run <run directory>")
     if command == "candidates":
@@ -443,12 +447,12 @@ def main(argv):
         unknown = sorted(set(tasks) - set(TASKS))
         if unknown:
             raise ValueError(f"--tasks: unknown {unknown}; valid: {', '.join(TASKS)}")
-        evaluate_all(tasks, options.episodes or 100, REPORT_SEED if options.seed is None else options.seed)
+        evaluate_all(tasks, options.episodes or 100, report_seed)
         print(f"wrote {os.path.relpath(RESULTS_JSON, ROOT)}")
     elif command == "render":
         print(render())
     else:
-        frames = landings_gif(os.path.join(DOCS, "landings.gif"), REPORT_SEED if options.seed is None else options.seed)
+        frames = landings_gif(os.path.join(DOCS, "landings.gif"), report_seed)
         print(f"wrote docs/landings.gif ({frames} frames)")
 
 

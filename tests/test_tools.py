@@ -136,8 +136,12 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
 
     with pytest.raises(ValueError, match="report's starts"):
         results.candidates(str(run), episodes=2, seed=results.REPORT_SEED)
+    (run / "landed" / "policy-12000.pt.tmp").write_bytes(b"half-written by a killed run")
     rows = results.candidates(str(run), episodes=2)
     assert [r["actor"] for r in rows] == ["landed/policy-8000.pt", "policy.pt"]
+    # The starts are seed 1's, perturbed around the case.
+    assert rows[1]["starts"] == results.evaluation.evaluate("land_case1", str(run / "policy.pt"), 2, 1,
+                                                            perturb=True)["summary"]
     assert all(r["fixed"]["landed"] and r["meets_paper"] and r["starts"]["episodes"] == 2 for r in rows)
     table = results.candidates_table(rows, results.SELECTION_SEED)
     assert "landed of 2 starts (seed 1)" in table
