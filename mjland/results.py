@@ -351,6 +351,10 @@ def _ablation_lines() -> list:
 
 def render() -> str:
     """Writes docs/learning_curves.png and the README's results section; returns the section."""
+    text = open(README).read()
+    if text.count(BEGIN) != 1 or text.count(END) != 1:
+        raise ValueError(f"{README}: needs exactly one pair of results markers ({BEGIN} ... {END}) to "
+                         f"replace, found {text.count(BEGIN)} and {text.count(END)}")
     results = json.load(open(RESULTS_JSON))
     plot_curves(os.path.join(DOCS, "learning_curves.png"))
     section = "\n".join([
@@ -367,9 +371,6 @@ def render() -> str:
         *_ablation_lines(),
         "![one landing per task](docs/landings.gif)", "",
         END])
-    text = open(README).read()
-    if BEGIN not in text or END not in text:
-        raise ValueError(f"{README}: no results markers ({BEGIN} ... {END}) to replace")
     head, rest = text.split(BEGIN, 1)
     with open(README, "w") as f:
         f.write(head + section + rest.split(END, 1)[1])

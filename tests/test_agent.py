@@ -420,3 +420,22 @@ def test_frame_stacked_actor_trains_and_acts_on_the_last_frames(tmp_path):
     assert not np.allclose(moving, standing)
     with pytest.raises(ValueError, match="frame_stack must be at least 1"):
         DDPG(dataclasses.replace(config, frame_stack=0), SPEC, 21)
+
+
+def test_init_policy_starts_the_actor_from_a_trained_one(tmp_path):
+    first = train.train(_settings(steps=30), _config(), str(tmp_path / "first"), progress=_quiet)
+    shipped = str(tmp_path / "first" / "policy.pt")
+    tuned = train.Trainer(_settings(steps=30, init_policy=shipped), _config(), str(tmp_path / "tuned"), resume=False)
+    fresh = train.Trainer(_settings(steps=30), _config(), str(tmp_path / "fresh"), resume=False)
+    for trained, started, target, untouched in zip(first.agent.actor.parameters(), tuned.agent.actor.parameters(),
+                                                   tuned.agent.actor_target.parameters(), fresh.agent.actor.parameters()):
+        assert torch.equal(trained, started) and torch.equal(trained, target)
+        assert not torch.equal(trained, untouched)
+    # A network that does not match, or no file, is refused before the run directory exists.
+    wider = preset("fast", **dict(TINY, actor_hidden=(64,), demo_episodes=1, bc_pretrain_updates=3))
+    with pytest.raises(ValueError, match=r"actor_hidden: saved \(32,\), now \(64,\)"):
+        train.train(_settings(init_policy=shipped), wider, str(tmp_path / "wider"), progress=_quiet)
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        train.train(_settings(init_policy=str(tmp_path / "missing.pt")), _config(), str(tmp_path / "none"),
+                    progress=_quiet)
+    assert not (tmp_path / "wider").exists() and not (tmp_path / "none").exists()

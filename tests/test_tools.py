@@ -153,9 +153,11 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     assert cells["fixed start"]["autopilot"]["success_rate"] == 1.0
     assert cells["perturbed starts"]["policy"]["episodes"] == 2
 
-    with pytest.raises(ValueError, match="no results markers"):
-        open(results.README, "w").write("# readme\n")
-        results.render()
+    for broken in ("# readme\n", f"{results.BEGIN}\na\n{results.END}\n{results.BEGIN}\nb\n{results.END}\n"):
+        open(results.README, "w").write(broken)
+        with pytest.raises(ValueError, match="exactly one pair of results markers"):
+            results.render()
+        assert open(results.README).read() == broken   # left as it was
     open(results.README, "w").write(f"# readme\n\n{results.BEGIN}\nold\n{results.END}\n\nafter\n")
     results.render()
     text = open(results.README).read()

@@ -12,6 +12,8 @@ A run directory (`--logdir`, default runs/<task>-<agent>-seed<seed>) holds:
   landed/policy-<step>.pt  the actor of every evaluation with a landing, for choosing by other
                     criteria (the paper's touchdown errors) than policy_best.pt's.
 `--resume` continues from checkpoint.pt with the same flags (except --steps, which may grow).
+`--init_policy P` starts a new run's actor from a trained policy.pt (fine-tuning); the rest of the
+agent, the replay and the counters start afresh.
 """
 
 import csv
@@ -62,6 +64,8 @@ def define_flags(flag_values=flags.FLAGS):
                        "wall-clock (counted from the start of the run, warm start included).", **define)
     flags.DEFINE_string("turbulence", None, "Train under turbulence: light, moderate, severe or W20 in m/s.",
                         **define)
+    flags.DEFINE_string("init_policy", None, "Start the actor (and its target) from this policy.pt's weights: "
+                        "fine-tuning a shipped policy. Its network options must match the agent's.", **define)
     for field in dataclasses.fields(Config):   # every agent option is a flag overriding the preset
         flags.DEFINE_string(field.name, None, f"Agent option (default from the preset): {field.type}.", **define)
 
@@ -190,6 +194,7 @@ class RunSettings:
     turbulence: str = None
     wall_budget_s: float = None
     perturb: bool = False
+    init_policy: str = None
 
 
 class Trainer:
@@ -217,6 +222,8 @@ class Trainer:
         if resume:
             self._restore()
         else:
+            if settings.init_policy:
+                self._load_actor(settings.init_policy)
             labels = dict(state_dim=STATE_SIZE, label_dim=len(self.agent.minimum) if config.expert_labels else 0)
             self.replay = ImageReplay(self.config.replay_capacity, **labels)
             self.demos = ImageReplay(max(1, self.config.demo_episodes * 600), **labels) \
@@ -224,6 +231,15 @@ class Trainer:
         self.started = time.time() - self.wall_offset   # the wall clock includes the warm start
 
     # -- persistence -------------------------------------------------------------------
+    def _load_actor(self, path: str) -> None:
+        """The actor and its target from a policy.pt (the critics, noise and counters start afresh)."""
+        policy = read_init_policy(path, self.config)
+        if not (np.allclose(policy["minimum"], self.agent.minimum) and np.allclose(policy["maximum"], self.agent.maximum)):
+            raise ValueError(f"--init_policy {path}: action bounds {policy['minimum']}..{policy['maximum']} "
+                             f"differ from the task's {self.agent.minimum}..{self.agent.maximum}")
+        self.agent.actor.load_state_dict(policy["actor"])
+        self.agent.actor_target.load_state_dict(policy["actor"])
+
     def _paths(self):
         return (os.path.join(self.logdir, "checkpoint.pt"), os.path.join(self.logdir, "replay.npz"),
                 os.path.join(self.logdir, "demos.npz"))
@@ -402,6 +418,17 @@ class Trainer:
                        {f"losses/{k}" if "loss" in k else f"q/{k}": v for k, v in metrics.items()})
 
 
+def read_init_policy(path: str, config: Config) -> dict:
+    """The policy file of --init_policy, or ValueError when its actor's network is not `config`'s."""
+    policy = ckpt.load_policy_file(path)
+    network = ("conv_channels", "downsample", "frame_stack", "actor_hidden")
+    theirs, mine = ({k: getattr(c, k) for k in network} for c in (policy["config"], config))
+    if theirs != mine:
+        raise ValueError(f"--init_policy {path}: its actor's network differs from this agent's: "
+                         f"{_differences(theirs, mine)}")
+    return policy
+
+
 def _differences(saved: dict, current: dict) -> str:
     keys = sorted(set(saved) | set(current))
     return ", ".join(f"{k}: saved {saved.get(k)!r}, now {current.get(k)!r}"
@@ -468,6 +495,8 @@ def train(settings: RunSettings, config: Config, logdir: str, resume: bool = Fal
     if config.dagger_iterations and not (config.expert_labels and config.demo_episodes):
         raise ValueError("dagger_iterations needs expert_labels=true and demo_episodes > 0 (the rounds "
                          "clone the autopilot's labels, starting from the demonstrations)")
+    if settings.init_policy and not resume:
+        read_init_policy(settings.init_policy, config)   # a bad file is refused before the run directory exists
     prepare_logdir(logdir, settings, config, resume)
     torch.manual_seed(settings.seed)
     trainer = Trainer(settings, config, logdir, resume)
