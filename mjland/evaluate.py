@@ -1,4 +1,5 @@
-"""Noise-free, seeded evaluation of a policy: one JSON line per episode and a summary table.
+"""Noise-free, seeded evaluation of a policy: one JSON line per episode and a summary table (with,
+for the episodes that did not land, each landing limit their touchdowns exceeded or how they ended).
 
     python -m mjland.evaluate --task land_case1 --policy policies/land_case1.pt --episodes 10 --seed 0
     python -m mjland.evaluate --task land_random --policy autopilot --episodes 50 --turbulence light --json out.json
@@ -63,11 +64,17 @@ def summarise(outcomes, returns) -> dict:
     paper = sum(o["lateral_error"] is not None and o["final_height"] < 0.2 and o["lateral_error"] < 0.5
                 for o in outcomes)
     ended = collections.Counter(o["terminated_by"] for o in outcomes)
+    # Why the others did not land: each landing limit a touchdown exceeded, or how the flight ended.
+    missed = collections.Counter()
+    for o in outcomes:
+        if not o["landed"]:
+            missed.update(o["missed_limits"] or [o["terminated_by"]])
     return dict(episodes=n, success_rate=sum(o["landed"] for o in outcomes) / n, paper_criterion_rate=paper / n,
                 final_height=stats("final_height"), lateral_error=stats("lateral_error"),
                 heading_error_deg=stats("heading_error_deg"), sink_rate=stats("sink_rate"),
                 touchdown_x=stats("touchdown_x"), return_mean=float(np.mean(returns)),
-                terminated_by={k: v / n for k, v in sorted(ended.items())})
+                terminated_by={k: v / n for k, v in sorted(ended.items())},
+                missed={k: v / n for k, v in missed.most_common()})
 
 
 def table(summary: dict) -> str:
@@ -80,6 +87,7 @@ def table(summary: dict) -> str:
         rows.append((f"{key} ({unit}) mean / worst", "-" if s is None else f"{s['mean']:.3f} / {s['worst']:.3f}"))
     rows.append(("return (mean)", f"{summary['return_mean']:.1f}"))
     rows += [(f"terminated_by {k}", f"{v:.0%}") for k, v in summary["terminated_by"].items()]
+    rows += [(f"not landed: {k}", f"{v:.0%}") for k, v in summary["missed"].items()]
     return "\n".join(["| metric | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows])
 
 

@@ -282,13 +282,22 @@ def _cell(summary: dict) -> list:
         s = summary[key]
         return "-" if s is None else f"{s['mean']:.3f} / {s['worst']:.2f}"
     return [f"{summary['success_rate']:.0%}", f"{summary['paper_criterion_rate']:.0%}",
-            metric("final_height"), metric("lateral_error")]
+            metric("final_height"), metric("lateral_error"), _misses(summary)]
+
+
+def _misses(summary: dict) -> str:
+    """Episodes that did not land, by limit exceeded at touchdown or by how they ended: "lateral 20, sink 3"."""
+    if "missed" not in summary:   # evaluated before the outcome named its missed limits
+        return "?"
+    n = summary["episodes"]
+    return ", ".join(f"{name} {round(share * n)}" for name, share in summary["missed"].items()) or "-"
 
 
 def results_table(results: dict) -> str:
     header = ("| policy | starts | episodes | policy landed | policy paper crit. | policy final height m (mean / worst) "
-              "| policy lateral m (mean / worst) | autopilot landed | autopilot paper crit. | autopilot final height m "
-              "| autopilot lateral m | paper: final height / lateral m |")
+              "| policy lateral m (mean / worst) | policy not landed: why | autopilot landed | autopilot paper crit. "
+              "| autopilot final height m | autopilot lateral m | autopilot not landed: why "
+              "| paper: final height / lateral m |")
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for task in TASKS:
         for condition, cells in results.get(task, {}).items():
@@ -363,7 +372,9 @@ def render() -> str:
         "Perturbed starts: `mjland.tasks.PERTURBATION` around the case's own start (+-3 m in x, +-2 m in y, "
         "+-1 m in z, +-5 deg of heading, +-1 m/s). land_random draws its own starts. `landed` is the outcome "
         "dict's (on the runway, lateral <= 0.5 m, heading <= 10 deg, roll <= 10 deg, sink <= 1.5 m/s); "
-        "\"paper crit.\" is the paper's final height < 0.2 m and lateral error < 0.5 m.", "",
+        "\"paper crit.\" is the paper's final height < 0.2 m and lateral error < 0.5 m. \"Not landed: why\" "
+        "counts the episodes that did not land by each `landed` limit their touchdown exceeded (an episode "
+        "can exceed several) or, without a touchdown, by the border that ended them.", "",
         results_table({k: v for k, v in results.items() if k in TASKS}), "",
         "Training runs (noise-free evaluations during training; curves in docs/curves/):", "",
         training_table(), "",

@@ -240,7 +240,7 @@ class Landing(base.Task):
         touchdown = physics.touchdown
         outcome = dict(landed=False, terminated_by=self._ended_by, touchdown_x=None,
                        final_height=physics.height(), lateral_error=None, heading_error_deg=None,
-                       sink_rate=None, airspeed=None, roll_deg=None, pitch_deg=None,
+                       sink_rate=None, airspeed=None, roll_deg=None, pitch_deg=None, missed_limits=None,
                        steps=int(round(physics.time() / self._control_timestep)),
                        duration_s=float(physics.time()))
         if touchdown is not None:
@@ -249,11 +249,13 @@ class Landing(base.Task):
             outcome.update(touchdown_x=float(x), lateral_error=float(abs(y)), heading_error_deg=heading_error,
                            sink_rate=float(-touchdown["velocity"][2]), airspeed=float(touchdown["airspeed"]),
                            roll_deg=math.degrees(touchdown["roll"]), pitch_deg=math.degrees(touchdown["pitch"]))
-            on_runway = 0.0 <= x <= runway.LENGTH and abs(y) <= runway.WIDTH / 2
-            outcome["landed"] = bool(
-                on_runway and outcome["lateral_error"] <= self.LANDED_LATERAL
-                and heading_error <= self.LANDED_HEADING_DEG and abs(outcome["roll_deg"]) <= self.LANDED_ROLL_DEG
-                and outcome["sink_rate"] <= self.LANDED_SINK_RATE)
+            exceeded = dict(off_runway=not (0.0 <= x <= runway.LENGTH and abs(y) <= runway.WIDTH / 2),
+                            lateral=outcome["lateral_error"] > self.LANDED_LATERAL,
+                            heading=heading_error > self.LANDED_HEADING_DEG,
+                            roll=abs(outcome["roll_deg"]) > self.LANDED_ROLL_DEG,
+                            sink=outcome["sink_rate"] > self.LANDED_SINK_RATE)
+            outcome["missed_limits"] = [limit for limit, missed in exceeded.items() if missed]
+            outcome["landed"] = not outcome["missed_limits"]
         return outcome
 
     def reseed(self, seed) -> None:

@@ -73,6 +73,7 @@ def test_position_borders(position, expected):
     assert timestep.reward == -env.task.M
     assert env.task.outcome["terminated_by"] == expected
     assert env.task.outcome["landed"] is False and env.task.outcome["touchdown_x"] is None
+    assert env.task.outcome["missed_limits"] is None
 
 
 @pytest.mark.parametrize("rpy", [(math.radians(20), 0.1, 0.0), (0.0, math.radians(65), 0.0),
@@ -111,9 +112,21 @@ def test_touchdown_ends_the_episode_with_touchdown_values():
     assert outcome["sink_rate"] > 0.5
     assert outcome["final_height"] < 0.2
     assert outcome["landed"] is True     # on the runway, 0.3 m off, 4 deg, sink < 1.5 m/s
+    assert outcome["missed_limits"] == []
     assert set(outcome) == {"landed", "terminated_by", "touchdown_x", "final_height", "lateral_error",
                             "heading_error_deg", "sink_rate", "airspeed", "roll_deg", "pitch_deg",
-                            "steps", "duration_s"}
+                            "missed_limits", "steps", "duration_s"}
+
+
+def test_a_missed_landing_names_each_limit_it_exceeded():
+    env = mjland.load("land_case1")
+    env.reset()
+    _place(env, position=(10.0, 0.8, 0.13), rpy=(0.0, 0.05, math.radians(14)), velocity=(9.0, 0.0, -2.5))
+    env.step(NEUTRAL)
+    outcome = env.task.outcome
+    assert outcome["terminated_by"] == "touchdown" and outcome["landed"] is False
+    assert outcome["lateral_error"] > 0.5 and outcome["heading_error_deg"] > 10 and outcome["sink_rate"] > 1.5
+    assert outcome["missed_limits"] == ["lateral", "heading", "sink"]
 
 
 def test_touchdown_off_the_runway_is_not_a_landing():
@@ -122,7 +135,7 @@ def test_touchdown_off_the_runway_is_not_a_landing():
     _place(env, position=(-5.0, 0.0, 0.13), velocity=(9.0, 0.0, -0.8))   # short of the threshold
     env.step(NEUTRAL)
     assert env.task.outcome["terminated_by"] == "touchdown"
-    assert env.task.outcome["landed"] is False
+    assert env.task.outcome["landed"] is False and env.task.outcome["missed_limits"] == ["off_runway"]
 
 
 def test_time_limit_is_a_truncation():

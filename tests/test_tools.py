@@ -72,6 +72,19 @@ def test_evaluate_autopilot_json_shows_a_landing(tmp_path):
     assert len(lines) == 2 and lines[0] == lines[1]                # noise-free and seeded
 
 
+def test_summary_counts_why_episodes_did_not_land():
+    from mjland.evaluate import summarise, table
+    base = dict(final_height=0.13, lateral_error=0.2, heading_error_deg=2.0, sink_rate=0.5, touchdown_x=20.0)
+    outcomes = [dict(base, landed=True, terminated_by="touchdown", missed_limits=[]),
+                dict(base, landed=False, terminated_by="touchdown", missed_limits=["lateral", "sink"]),
+                dict(base, landed=False, terminated_by="touchdown", missed_limits=["sink"]),
+                dict(base, landed=False, terminated_by="position_border", missed_limits=None, lateral_error=None)]
+    summary = summarise(outcomes, [1.0] * 4)
+    assert summary["success_rate"] == 0.25
+    assert summary["missed"] == {"sink": 0.5, "lateral": 0.25, "position_border": 0.25}
+    assert "| not landed: sink | 50% |" in table(summary)
+
+
 def test_evaluate_bad_input_names_the_problem(tmp_path):
     for args, message in (((["--policy", "pilot"]), "valid: autopilot"),
                           (["--policy", str(tmp_path / "no.pt")], "no such file"),
@@ -163,6 +176,8 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     text = open(results.README).read()
     assert "old" not in text and text.endswith("after\n")
     assert "| land_case1.pt | fixed start | 1 | 100% |" in text and "< 0.17 / < 0.04" in text
+    assert re.search(r"\| land_case1\.pt \| fixed start \| 1 \| 100% \| 100% \| [\d.]+ / [\d.]+ \| [\d.]+ / [\d.]+ \| - "
+                     r"\| 100% \|", text)   # a landing leaves nothing in "not landed: why"
     assert "| land_case1-fast-seed0 | fast | 8000 | 99 | 1 of 2 | 100% | landed 100% |" in text
     assert os.path.getsize(tmp_path / "docs" / "learning_curves.png") > 10_000
 
