@@ -120,6 +120,8 @@ def train_commands(flags_json: dict, run_name: str) -> list:
         parts.append(f"--turbulence {settings['turbulence']}")
     if settings.get("perturb"):
         parts.append("--perturb")
+    if settings.get("init_policy"):
+        parts.append(f"--init_policy {settings['init_policy']}")
     if run_name != f"{settings['task']}-{settings['agent']}-seed{settings['seed']}":
         parts.append(f"--logdir runs/{run_name}")
     base = " ".join(parts)
@@ -149,6 +151,8 @@ def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = Non
     if not os.path.exists(source):
         raise ValueError(f"{source}: no such file ({hint})")
     flags_json = json.load(open(os.path.join(run, "flags.json")))
+    init = flags_json["settings"].get("init_policy")
+    earlier = _shipped_commands(init) if init else []   # read before a re-ship overwrites them
     policy = load_policy_file(source)
     curve = read_curve(run)
     target = policy_path(name)
@@ -167,11 +171,12 @@ def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = Non
              f"`{flags_json['settings']['task']}`, seed {flags_json['settings']['seed']}, on "
              f"{flags_json['versions'].get('machine', 'this machine')}.", "",
              "Commands (a `--resume` continues the run from its last checkpoint; resumes are exact):", "", "```sh",
-             *train_commands(flags_json, os.path.basename(os.path.normpath(run))),
+             *earlier, *train_commands(flags_json, os.path.basename(os.path.normpath(run))),
              f"cp {os.path.relpath(source, ROOT)} policies/{name}.pt", "```", "",
              f"Shipped: {chosen}. Wall-clock: {curve[-1]['wall_s']:.0f} s of training for "
              f"{curve[-1]['step']} env steps. `{name}.flags.json` is the run's flags.json (settings, agent config, "
              f"library versions); the evaluation curve is `docs/curves/{os.path.basename(curve_path)}`.", "",
+             *([_init_sentence(init, earlier), ""] if init else []),
              *([note, ""] if note else []),
              "Noise-free evaluations during training (from the run's metrics.csv):", "",
              "| env steps | wall s | return | landed | final height m | lateral error m | heading deg | sink m/s |",
@@ -187,6 +192,26 @@ def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = Non
     with open(summary, "w") as f:
         f.write("\n".join(lines))
     return [target, os.path.join(POLICIES, f"{name}.flags.json"), curve_path, summary]
+
+
+def _shipped_commands(policy: str) -> list:
+    """The command lines that made a shipped policy: the sh block of the summary beside it, if any."""
+    path = os.path.join(ROOT, policy) if not os.path.isabs(policy) else policy
+    summary = f"{os.path.splitext(path)[0]}.md"
+    if not os.path.exists(summary):
+        return []
+    text = open(summary).read()
+    if "```sh\n" not in text:
+        return []
+    return text.split("```sh\n", 1)[1].split("```", 1)[0].splitlines()
+
+
+def _init_sentence(init: str, earlier: list) -> str:
+    made = ("the commands before it made that file" if earlier else
+            "its own commands are not recorded beside it")
+    return (f"The run fine-tuned a trained actor: it started its actor from `{init}` (`--init_policy`); {made}. "
+            "The critics, the replay and the counters started afresh, and the env steps and wall-clock "
+            "below are this run's alone.")
 
 
 # -- evaluation --------------------------------------------------------------------------------

@@ -146,6 +146,19 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     assert "which landed (`landed/policy-8000.pt`)" in open(results.ship(str(run), "land_case1", best=False,
                                                                          landed_step=8000)[-1]).read()
     written = results.ship(str(run), "land_case1", best=False)
+    # A fine-tuning run's summary keeps the commands that made the policy it started from.
+    tuned = tmp_path / "runs" / "land_case1-tuned"
+    shutil.copytree(run, tuned)
+    flags = json.load(open(tuned / "flags.json"))
+    flags["settings"]["init_policy"] = str(tmp_path / "policies" / "land_case1.pt")
+    json.dump(flags, open(tuned / "flags.json", "w"))
+    summary = open(results.ship(str(tuned), "land_case1", best=False)[-1]).read()
+    commands = summary.split("```sh\n")[1].split("```")[0].splitlines()
+    assert commands[0].endswith("--steps 4000") and commands[2].startswith("cp ") and commands[2].endswith("land_case1-fast-seed0/policy.pt policies/land_case1.pt")
+    assert commands[3].endswith(f"--init_policy {tmp_path / 'policies' / 'land_case1.pt'} --logdir "
+                                "runs/land_case1-tuned --steps 4000")
+    assert len(commands) == 6 and "the commands before it made that file" in summary
+    written = results.ship(str(run), "land_case1", best=False)
 
     with pytest.raises(ValueError, match="report's starts"):
         results.candidates(str(run), episodes=2, seed=results.REPORT_SEED)
