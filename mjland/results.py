@@ -152,7 +152,7 @@ def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = Non
         raise ValueError(f"{source}: no such file ({hint})")
     flags_json = json.load(open(os.path.join(run, "flags.json")))
     init = flags_json["settings"].get("init_policy")
-    earlier = _shipped_commands(init) if init else []   # read before a re-ship overwrites them
+    earlier = _shipped_commands(init, os.path.basename(os.path.normpath(run))) if init else []
     policy = load_policy_file(source)
     curve = read_curve(run)
     target = policy_path(name)
@@ -194,8 +194,9 @@ def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = Non
     return [target, os.path.join(POLICIES, f"{name}.flags.json"), curve_path, summary]
 
 
-def _shipped_commands(policy: str) -> list:
-    """The command lines that made a shipped policy: the sh block of the summary beside it, if any."""
+def _shipped_commands(policy: str, run_name: str) -> list:
+    """The command lines that made a shipped policy: the sh block of the summary beside it, if any,
+    up to the first line of `run_name` (a re-ship of the same fine-tuning run reads its own summary)."""
     path = os.path.join(ROOT, policy) if not os.path.isabs(policy) else policy
     summary = f"{os.path.splitext(path)[0]}.md"
     if not os.path.exists(summary):
@@ -203,7 +204,9 @@ def _shipped_commands(policy: str) -> list:
     text = open(summary).read()
     if "```sh\n" not in text:
         return []
-    return text.split("```sh\n", 1)[1].split("```", 1)[0].splitlines()
+    lines = text.split("```sh\n", 1)[1].split("```", 1)[0].splitlines()
+    own = [i for i, line in enumerate(lines) if f"runs/{run_name} " in f"{line} " or f"runs/{run_name}/" in line]
+    return lines[:own[0]] if own else lines
 
 
 def _init_sentence(init: str, earlier: list) -> str:

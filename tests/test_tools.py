@@ -152,7 +152,8 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     flags = json.load(open(tuned / "flags.json"))
     flags["settings"]["init_policy"] = str(tmp_path / "policies" / "land_case1.pt")
     json.dump(flags, open(tuned / "flags.json", "w"))
-    summary = open(results.ship(str(tuned), "land_case1", best=False)[-1]).read()
+    results.ship(str(tuned), "land_case1", best=False)
+    summary = open(results.ship(str(tuned), "land_case1", best=False)[-1]).read()   # a re-ship adds nothing
     commands = summary.split("```sh\n")[1].split("```")[0].splitlines()
     assert commands[0].endswith("--steps 4000") and commands[2].startswith("cp ") and commands[2].endswith("land_case1-fast-seed0/policy.pt policies/land_case1.pt")
     assert commands[3].endswith(f"--init_policy {tmp_path / 'policies' / 'land_case1.pt'} --logdir "
