@@ -155,7 +155,8 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     results.ship(str(tuned), "land_case1", best=False)
     summary = open(results.ship(str(tuned), "land_case1", best=False)[-1]).read()   # a re-ship adds nothing
     commands = summary.split("```sh\n")[1].split("```")[0].splitlines()
-    assert commands[0].endswith("--steps 4000") and commands[2].startswith("cp ") and commands[2].endswith("land_case1-fast-seed0/policy.pt policies/land_case1.pt")
+    assert commands[0].endswith("--steps 4000")
+    assert commands[2].startswith("cp ") and commands[2].endswith("land_case1-fast-seed0/policy.pt policies/land_case1.pt")
     assert commands[3].endswith(f"--init_policy {tmp_path / 'policies' / 'land_case1.pt'} --logdir "
                                 "runs/land_case1-tuned --steps 4000")
     assert len(commands) == 6 and "the commands before it made that file" in summary

@@ -7,6 +7,7 @@ moment leaves either the previous file or the new one, never half of one.
 import dataclasses
 import os
 
+import numpy as np
 import torch
 
 from mjland.agent.config import from_saved
@@ -49,6 +50,13 @@ def save_policy(path: str, agent, task: str, step: int = None, evaluation: dict 
                            step=step, evaluation=evaluation,
                            minimum=agent.minimum, maximum=agent.maximum,
                            actor={k: v.cpu() for k, v in agent.actor.state_dict().items()}), path)
+
+
+def check_action_bounds(path: str, policy: dict, minimum, maximum) -> None:
+    """ValueError naming the file when the policy's action bounds are not `minimum`..`maximum`."""
+    if not (np.allclose(minimum, policy["minimum"]) and np.allclose(maximum, policy["maximum"])):
+        raise ValueError(f"{path}: action bounds {policy['minimum']}..{policy['maximum']} do not match the "
+                         f"environment's {minimum}..{maximum}")
 
 
 def load_policy_file(path: str) -> dict:

@@ -3,7 +3,7 @@
 import numpy as np
 import torch
 
-from mjland.agent.checkpoint import load_policy_file
+from mjland.agent.checkpoint import check_action_bounds, load_policy_file
 from mjland.agent.ddpg import build_actor
 from mjland.agent.frames import FrameStack
 
@@ -14,9 +14,7 @@ class ActorPolicy:
     def __init__(self, path: str, env):
         policy = load_policy_file(path)
         spec = env.action_spec()
-        if not (np.allclose(spec.minimum, policy["minimum"]) and np.allclose(spec.maximum, policy["maximum"])):
-            raise ValueError(f"{path}: action bounds {policy['minimum']}..{policy['maximum']} do not match the "
-                             f"environment's {spec.minimum}..{spec.maximum}")
+        check_action_bounds(path, policy, spec.minimum, spec.maximum)
         self.task = policy["task"]
         self.actor = build_actor(policy["config"], policy["minimum"], policy["maximum"])
         try:

@@ -234,9 +234,7 @@ class Trainer:
     def _load_actor(self, path: str) -> None:
         """The actor and its target from a policy.pt (the critics, noise and counters start afresh)."""
         policy = read_init_policy(path, self.config)
-        if not (np.allclose(policy["minimum"], self.agent.minimum) and np.allclose(policy["maximum"], self.agent.maximum)):
-            raise ValueError(f"--init_policy {path}: action bounds {policy['minimum']}..{policy['maximum']} "
-                             f"differ from the task's {self.agent.minimum}..{self.agent.maximum}")
+        ckpt.check_action_bounds(path, policy, self.agent.minimum, self.agent.maximum)
         self.agent.actor.load_state_dict(policy["actor"])
         self.agent.actor_target.load_state_dict(policy["actor"])
 
