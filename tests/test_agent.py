@@ -425,11 +425,13 @@ def test_frame_stacked_actor_trains_and_acts_on_the_last_frames(tmp_path):
 def test_init_policy_starts_the_actor_from_a_trained_one(tmp_path):
     first = train.train(_settings(steps=30), _config(), str(tmp_path / "first"), progress=_quiet)
     shipped = str(tmp_path / "first" / "policy.pt")
-    tuned = train.Trainer(_settings(steps=30, init_policy=shipped), _config(), str(tmp_path / "tuned"), resume=False)
+    averaging = dataclasses.replace(_config(), actor_average_tau=0.01)
+    tuned = train.Trainer(_settings(steps=30, init_policy=shipped), averaging, str(tmp_path / "tuned"), resume=False)
     fresh = train.Trainer(_settings(steps=30), _config(), str(tmp_path / "fresh"), resume=False)
-    for trained, started, target, untouched in zip(first.agent.actor.parameters(), tuned.agent.actor.parameters(),
-                                                   tuned.agent.actor_target.parameters(), fresh.agent.actor.parameters()):
-        assert torch.equal(trained, started) and torch.equal(trained, target)
+    for trained, started, target, average, untouched in zip(
+            first.agent.actor.parameters(), tuned.agent.actor.parameters(), tuned.agent.actor_target.parameters(),
+            tuned.agent.actor_average.parameters(), fresh.agent.actor.parameters()):
+        assert torch.equal(trained, started) and torch.equal(trained, target) and torch.equal(trained, average)
         assert not torch.equal(trained, untouched)
     # A network that does not match, or no file, is refused before the run directory exists.
     wider = preset("fast", **dict(TINY, actor_hidden=(64,), demo_episodes=1, bc_pretrain_updates=3))
@@ -439,3 +441,36 @@ def test_init_policy_starts_the_actor_from_a_trained_one(tmp_path):
         train.train(_settings(init_policy=str(tmp_path / "missing.pt")), _config(), str(tmp_path / "none"),
                     progress=_quiet)
     assert not (tmp_path / "wider").exists() and not (tmp_path / "none").exists()
+
+
+def test_actor_average_follows_polyak_and_is_what_evaluations_and_policies_use(tmp_path):
+    """average <- tau * actor + (1 - tau) * average after each actor step, by hand for one step; the
+    noise-free action and policy.pt come from the average, exploration from the actor; a resumed
+    run restores it exactly."""
+    config = preset("fast", **dict(TINY, policy_delay=1, actor_average_tau=0.1))
+    agent = DDPG(config, SPEC, 21, seed=0)
+    before = [p.detach().clone() for p in agent.actor.parameters()]
+    agent.update(_batch(np.random.default_rng(0)))
+    for average, start, actor in zip(agent.actor_average.parameters(), before, agent.actor.parameters()):
+        torch.testing.assert_close(average.detach(), 0.9 * start + 0.1 * actor.detach())
+    image = np.random.default_rng(1).integers(0, 256, (128, 128, 1), dtype=np.uint8)
+    with torch.no_grad():
+        averaged = agent.actor_average(torch.as_tensor(image[None]))[0].numpy()
+    np.testing.assert_allclose(agent.act(image, explore=False), averaged, rtol=1e-6)
+    agent.noise.sigma = 0.0   # exploring without noise: the actor itself
+    with torch.no_grad():
+        online = agent.actor(torch.as_tensor(image[None]))[0].numpy()
+    np.testing.assert_allclose(agent.act(image, explore=True), online, rtol=1e-6)
+    assert not np.allclose(online, averaged)
+    path = str(tmp_path / "policy.pt")
+    ckpt.save_policy(path, agent, "land_case1")
+    saved = ckpt.load_policy_file(path)["actor"]
+    assert all(torch.equal(saved[k], v) for k, v in agent.actor_average.state_dict().items())
+
+    averaging = preset("fast", **dict(TINY, demo_episodes=1, bc_pretrain_updates=3, actor_average_tau=0.05))
+    whole = train.train(_settings(steps=100), averaging, str(tmp_path / "whole"), progress=_quiet)
+    train.train(_settings(steps=50), averaging, str(tmp_path / "split"), progress=_quiet)
+    resumed = train.train(_settings(steps=100), averaging, str(tmp_path / "split"), resume=True, progress=_quiet)
+    for a, b, actor in zip(whole.agent.actor_average.parameters(), resumed.agent.actor_average.parameters(),
+                           whole.agent.actor.parameters()):
+        assert torch.equal(a, b) and not torch.equal(a, actor)

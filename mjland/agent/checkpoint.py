@@ -44,12 +44,13 @@ def load_checkpoint(path: str) -> dict:
 
 
 def save_policy(path: str, agent, task: str, step: int = None, evaluation: dict = None) -> None:
-    """Writes the actor and what is needed to rebuild it (a few hundred KB), with the env step it
-    was taken at and the evaluation that chose it, when given."""
+    """Writes the deployed actor (the weight average when the agent keeps one) and what is needed to
+    rebuild it (a few hundred KB), with the env step it was taken at and the evaluation that chose
+    it, when given."""
     atomic_torch_save(dict(format=POLICY_FORMAT, task=task, config=dataclasses.asdict(agent.config),
                            step=step, evaluation=evaluation,
                            minimum=agent.minimum, maximum=agent.maximum,
-                           actor={k: v.cpu() for k, v in agent.actor.state_dict().items()}), path)
+                           actor={k: v.cpu() for k, v in agent.deployed_actor.state_dict().items()}), path)
 
 
 def check_action_bounds(path: str, policy: dict, minimum, maximum) -> None:

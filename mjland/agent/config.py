@@ -66,6 +66,10 @@ class Config:
     dagger_updates: int = 1000          # behaviour-cloning updates per round
     # Image augmentation: random shift by up to this many pixels (0 = off).
     augment_pad: int = 0
+    # Polyak averaging of the actor's weights (0 = off): a copy moved this fraction towards the actor
+    # after every actor step. When on, evaluations fly the average and policy files hold it, which
+    # smooths the swings of the latest updates (exploration still flies the actor itself).
+    actor_average_tau: float = 0.0
 
 
 PRESETS = {

@@ -67,6 +67,7 @@ class DDPG:
         self.critics = torch.nn.ModuleList([self._critic(state_dim, action_dim)
                                             for _ in range(2 if config.twin_critics else 1)]).to(self.device)
         self.actor_target = copy.deepcopy(self.actor)
+        self.actor_average = copy.deepcopy(self.actor) if config.actor_average_tau else None
         self.critic_targets = copy.deepcopy(self.critics)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.lr_actor)
         self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=config.lr_critic)
@@ -93,10 +94,23 @@ class DDPG:
         return action, self.critics[0](critic_input, action)
 
     # -- acting ------------------------------------------------------------------------
+    @property
+    def deployed_actor(self) -> torch.nn.Module:
+        """The actor that evaluations fly and policy files hold: the weight average when it is kept."""
+        return self.actor if self.actor_average is None else self.actor_average
+
+    def set_actor_weights(self, weights: dict) -> None:
+        """The actor, its target and its average all from `weights` (warm start, fine-tuning)."""
+        for network in (self.actor, self.actor_target, self.actor_average):
+            if network is not None:
+                network.load_state_dict(weights)
+
     def act(self, image: np.ndarray, explore: bool) -> np.ndarray:
-        """Six commands for one (128, 128, frame_stack) uint8 image stack; OU noise added when exploring."""
+        """Six commands for one (128, 128, frame_stack) uint8 image stack: the exploring actor with OU
+        noise added, or else the deployed actor."""
+        actor = self.actor if explore else self.deployed_actor
         with torch.no_grad():
-            action = self.actor(torch.as_tensor(image[None], device=self.device))[0].cpu().numpy()
+            action = actor(torch.as_tensor(image[None], device=self.device))[0].cpu().numpy()
         if explore:
             action = action + self.noise() * (self.maximum - self.minimum) / 2
         return np.clip(action, self.minimum, self.maximum)
@@ -170,6 +184,8 @@ class DDPG:
             self.actor_optimizer.step()
             soft_update(self.actor_target, self.actor, self.config.tau)
             soft_update(self.critic_targets, self.critics, self.config.tau)
+            if self.actor_average is not None:
+                soft_update(self.actor_average, self.actor, self.config.actor_average_tau)
             metrics["actor_loss"] = actor_loss.item()
         return metrics
 
@@ -185,7 +201,7 @@ class DDPG:
         self.actor_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_optimizer.step()
-        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.set_actor_weights(self.actor.state_dict())
         return loss.item()
 
     # -- persistence -------------------------------------------------------------------
@@ -195,7 +211,8 @@ class DDPG:
                     actor_optimizer=self.actor_optimizer.state_dict(),
                     critic_optimizer=self.critic_optimizer.state_dict(),
                     noise_state=self.noise.state.copy(), noise_rng=self.noise.rng.bit_generator.state,
-                    generator=self.generator.get_state(), updates=self.updates)
+                    generator=self.generator.get_state(), updates=self.updates,
+                    actor_average=None if self.actor_average is None else self.actor_average.state_dict())
 
     def load_state_dict(self, state: dict) -> None:
         self.actor.load_state_dict(state["actor"])
@@ -208,3 +225,5 @@ class DDPG:
         self.noise.rng.bit_generator.state = state["noise_rng"]
         self.generator.set_state(state["generator"])
         self.updates = int(state["updates"])
+        if self.actor_average is not None:
+            self.actor_average.load_state_dict(state["actor_average"])

@@ -232,11 +232,11 @@ class Trainer:
 
     # -- persistence -------------------------------------------------------------------
     def _load_actor(self, path: str) -> None:
-        """The actor and its target from a policy.pt (the critics, noise and counters start afresh)."""
+        """The actor, its target and its average from a policy.pt (the critics, noise and counters start
+        afresh)."""
         policy = read_init_policy(path, self.config)
         ckpt.check_action_bounds(path, policy, self.agent.minimum, self.agent.maximum)
-        self.agent.actor.load_state_dict(policy["actor"])
-        self.agent.actor_target.load_state_dict(policy["actor"])
+        self.agent.set_actor_weights(policy["actor"])
 
     def _paths(self):
         return (os.path.join(self.logdir, "checkpoint.pt"), os.path.join(self.logdir, "replay.npz"),
