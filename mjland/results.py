@@ -1,6 +1,6 @@
 """The README's results section, generated: ship a trained policy, evaluate, plot, animate.
 
-    python -m mjland.results candidates --run runs/land_case1-dagger-perturb-seed0 [--episodes 20]
+    python -m mjland.results candidates --run runs/land_case1-dagger-perturb-seed0 [--episodes 20] [--jobs 2]
     python -m mjland.results ship --run runs/land_case3-fast-seed0 --name land_case3 [--best | --landed_step N]
     python -m mjland.results curve --run runs/land_case1-paper-seed0
     python -m mjland.results evaluate [--tasks land_case1,land_case2] [--episodes 100]
@@ -21,11 +21,13 @@ docs/landings.gif: one landing per task by its shipped policy.
 import csv
 import dataclasses
 import json
+import multiprocessing
 import os
 import re
 import shutil
 
 import numpy as np
+import torch
 from absl import app, flags
 
 from mjland import evaluate as evaluation
@@ -258,13 +260,16 @@ def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print) 
     return merged
 
 
-def candidates(run: str, episodes: int, seed: int = SELECTION_SEED) -> list:
+def candidates(run: str, episodes: int, seed: int = SELECTION_SEED, jobs: int = 1) -> list:
     """Flies each actor the run kept (landed/ by step, then policy_best.pt and policy.pt) on its task's
     fixed start (a paper case) and on `episodes` seeded starts (perturbed around the case, or random);
     returns one row per actor. Choose what to ship on a seed other than the report's, so that the
-    shipped actor's reported rates are not the ones it was chosen on."""
+    shipped actor's reported rates are not the ones it was chosen on. `jobs` > 1 flies that many
+    actors at a time, each in its own process with one torch thread (the rows are the same)."""
     if seed == REPORT_SEED:
         raise ValueError(f"seed {seed} draws the report's starts (evaluate); choose on another seed")
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, got {jobs}")
     task = json.load(open(os.path.join(run, "flags.json")))["settings"]["task"]
     landed = os.path.join(run, "landed")
     names = os.listdir(landed) if os.path.isdir(landed) else []
@@ -274,17 +279,25 @@ def candidates(run: str, episodes: int, seed: int = SELECTION_SEED) -> list:
     paths += [p for p in (os.path.join(run, "policy_best.pt"), os.path.join(run, "policy.pt")) if os.path.exists(p)]
     if not paths:
         raise ValueError(f"{run}: no actors kept (landed/, policy_best.pt, policy.pt)")
-    rows = []
-    for path in paths:
-        row = dict(actor=os.path.relpath(path, run), step=load_policy_file(path).get("step"), fixed=None)
-        if task in PAPER:
-            row["fixed"] = evaluation.evaluate(task, path, 1)["episodes"][0]
-            height, lateral = PAPER[task]
-            row["meets_paper"] = bool(row["fixed"]["landed"] and row["fixed"]["final_height"] < height
-                                      and row["fixed"]["lateral_error"] < lateral)
-        row["starts"] = evaluation.evaluate(task, path, episodes, seed, perturb=task != "land_random")["summary"]
-        rows.append(row)
-    return rows
+    arguments = [(run, task, path, episodes, seed) for path in paths]
+    if jobs == 1:
+        return [_candidate_row(*a) for a in arguments]
+    # Spawned, not forked: each worker opens its own GL context.
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(jobs, initializer=torch.set_num_threads, initargs=(1,)) as pool:
+        return pool.starmap(_candidate_row, arguments)
+
+
+def _candidate_row(run: str, task: str, path: str, episodes: int, seed: int) -> dict:
+    """One actor of `candidates`: its fixed start (a paper case) and its seeded starts."""
+    row = dict(actor=os.path.relpath(path, run), step=load_policy_file(path).get("step"), fixed=None)
+    if task in PAPER:
+        row["fixed"] = evaluation.evaluate(task, path, 1)["episodes"][0]
+        height, lateral = PAPER[task]
+        row["meets_paper"] = bool(row["fixed"]["landed"] and row["fixed"]["final_height"] < height
+                                  and row["fixed"]["lateral_error"] < lateral)
+    row["starts"] = evaluation.evaluate(task, path, episodes, seed, perturb=task != "land_random")["summary"]
+    return row
 
 
 def candidates_table(rows: list, seed: int) -> str:
@@ -474,7 +487,7 @@ def main(argv):
         raise app.UsageError(f"{command} needs --run <run directory>")
     if command == "candidates":
         seed = SELECTION_SEED if options.seed is None else options.seed
-        print(candidates_table(candidates(options.run, options.episodes or 20, seed), seed))
+        print(candidates_table(candidates(options.run, options.episodes or 20, seed, options.jobs), seed))
     elif command == "ship":
         if not options.name:
             raise app.UsageError("ship needs --name (e.g. land_case1)")
@@ -508,4 +521,5 @@ if __name__ == "__main__":
                          "(candidates: default 20).", lower_bound=1)
     flags.DEFINE_integer("seed", None, f"Seed of the starts and turbulence (evaluate, gif: default {REPORT_SEED}; "
                          f"candidates: default {SELECTION_SEED}).")
+    flags.DEFINE_integer("jobs", 1, "Actors flown at a time, one process each (candidates).", lower_bound=1)
     app.run(main)

@@ -171,6 +171,7 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     assert rows[1]["starts"] == results.evaluation.evaluate("land_case1", str(run / "policy.pt"), 2, 1,
                                                             perturb=True)["summary"]
     assert all(r["fixed"]["landed"] and r["meets_paper"] and r["starts"]["episodes"] == 2 for r in rows)
+    assert results.candidates(str(run), episodes=2, jobs=2) == rows   # two processes, the same rows
     table = results.candidates_table(rows, results.SELECTION_SEED)
     assert "landed of 2 starts (seed 1)" in table
     assert re.search(r"\| landed/policy-8000\.pt \| (\d+|-) \| yes \| [\d.]+ \| [\d.]+ \| met \| \d+% \|", table), table
