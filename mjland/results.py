@@ -1,6 +1,7 @@
 """The README's results section, generated: ship a trained policy, evaluate, plot, animate.
 
     python -m mjland.results candidates --run runs/land_case1-dagger-perturb-seed0 [--episodes 20] [--jobs 2]
+                                        [--finalists 5 --final_episodes 100]
     python -m mjland.results ship --run runs/land_case3-fast-seed0 --name land_case3 [--best | --landed_step N]
     python -m mjland.results curve --run runs/land_case1-paper-seed0
     python -m mjland.results evaluate [--tasks land_case1,land_case2] [--episodes 100]
@@ -8,9 +9,9 @@
     python -m mjland.results gif
 
 `candidates` flies every actor a run kept (each landed evaluation's, the best, the final) on its task's
-fixed start and on seeded starts other than the report's, to choose which to ship. `ship` copies a
-run's policy into policies/ with its flags, its evaluation curve (docs/curves/) and a summary
-(policies/<name>.md). `curve` keeps only the curve (a run that is not shipped, e.g. the `paper`
+fixed start and on seeded starts other than the report's, to choose which to ship; `--finalists` flies
+the best few again on more starts. `ship` copies a run's policy into policies/ with its flags, its
+evaluation curve (docs/curves/) and a summary (policies/<name>.md). `curve` keeps only the curve (a run that is not shipped, e.g. the `paper`
 preset). `evaluate` flies every shipped policy and the autopilot on the same seeded starts (REPORT_SEED,
 held out from training), under each CONDITION, into docs/results.json (tasks not named keep their
 earlier results if they were flown on the same seed). `render`
@@ -21,6 +22,7 @@ docs/landings.gif: one landing per task by its shipped policy.
 import csv
 import dataclasses
 import json
+import math
 import multiprocessing
 import os
 import re
@@ -260,16 +262,27 @@ def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print) 
     return merged
 
 
-def candidates(run: str, episodes: int, seed: int = SELECTION_SEED, jobs: int = 1) -> list:
+def candidates(run: str, episodes: int, seed: int = SELECTION_SEED, jobs: int = 1, finalists: int = 0,
+               final_episodes: int = 100) -> list:
     """Flies each actor the run kept (landed/ by step, then policy_best.pt and policy.pt) on its task's
     fixed start (a paper case) and on `episodes` seeded starts (perturbed around the case, or random);
     returns one row per actor. Choose what to ship on a seed other than the report's, so that the
     shipped actor's reported rates are not the ones it was chosen on. `jobs` > 1 flies that many
-    actors at a time, each in its own process with one torch thread (the rows are the same)."""
+    actors at a time, each in its own process with one torch thread (the rows are the same).
+
+    The best of many actors on a few starts is an optimistic pick. `finalists` > 0 flies that many of
+    the best (landed the most, then nearest the centreline) again on `final_episodes` starts of the
+    same seed, the first `episodes` of them the same starts as before; their rows gain `final`, that
+    summary (None in the others)."""
     if seed == REPORT_SEED:
         raise ValueError(f"seed {seed} draws the report's starts (evaluate); choose on another seed")
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
+    if finalists < 0:
+        raise ValueError(f"finalists must be 0 (none) or more, got {finalists}")
+    if finalists and final_episodes <= episodes:
+        raise ValueError(f"final_episodes ({final_episodes}) must be more than episodes ({episodes}): "
+                         "the finalists fly those starts and more")
     task = json.load(open(os.path.join(run, "flags.json")))["settings"]["task"]
     landed = os.path.join(run, "landed")
     names = os.listdir(landed) if os.path.isdir(landed) else []
@@ -279,13 +292,32 @@ def candidates(run: str, episodes: int, seed: int = SELECTION_SEED, jobs: int = 
     paths += [p for p in (os.path.join(run, "policy_best.pt"), os.path.join(run, "policy.pt")) if os.path.exists(p)]
     if not paths:
         raise ValueError(f"{run}: no actors kept (landed/, policy_best.pt, policy.pt)")
-    arguments = [(run, task, path, episodes, seed) for path in paths]
+    rows = _in_parallel(_candidate_row, [(run, task, path, episodes, seed) for path in paths], jobs)
+    for row in rows:
+        row["final"] = None
+    if finalists:
+        best = sorted(rows, key=_selection_rank)[:finalists]
+        finals = _in_parallel(_starts_summary, [(task, os.path.join(run, r["actor"]), final_episodes, seed)
+                                                for r in best], jobs)
+        for row, final in zip(best, finals):
+            row["final"] = final
+    return rows
+
+
+def _in_parallel(function, arguments: list, jobs: int) -> list:
+    """[function(*a) for a in arguments], in `jobs` spawned processes of one torch thread when jobs > 1."""
     if jobs == 1:
-        return [_candidate_row(*a) for a in arguments]
+        return [function(*a) for a in arguments]
     # Spawned, not forked: each worker opens its own GL context.
     context = multiprocessing.get_context("spawn")
     with context.Pool(jobs, initializer=torch.set_num_threads, initargs=(1,)) as pool:
-        return pool.starmap(_candidate_row, arguments)
+        return pool.starmap(function, arguments)
+
+
+def _selection_rank(row: dict) -> tuple:
+    """Sort key of candidate rows, best first: landed the most, then nearest the centreline."""
+    lateral = row["starts"]["lateral_error"]
+    return -row["starts"]["success_rate"], math.inf if lateral is None else lateral["mean"]
 
 
 def _candidate_row(run: str, task: str, path: str, episodes: int, seed: int) -> dict:
@@ -296,23 +328,34 @@ def _candidate_row(run: str, task: str, path: str, episodes: int, seed: int) -> 
         height, lateral = PAPER[task]
         row["meets_paper"] = bool(row["fixed"]["landed"] and row["fixed"]["final_height"] < height
                                   and row["fixed"]["lateral_error"] < lateral)
-    row["starts"] = evaluation.evaluate(task, path, episodes, seed, perturb=task != "land_random")["summary"]
+    row["starts"] = _starts_summary(task, path, episodes, seed)
     return row
 
 
+def _starts_summary(task: str, path: str, episodes: int, seed: int) -> dict:
+    """The summary of an actor flown on `episodes` starts of `seed` (perturbed around a case, or random)."""
+    return evaluation.evaluate(task, path, episodes, seed, perturb=task != "land_random")["summary"]
+
+
 def candidates_table(rows: list, seed: int) -> str:
-    """The rows of `candidates` as a markdown table."""
+    """The rows of `candidates` as a markdown table (a finalists' column when there were finalists)."""
     def metres(summary, key):
         return "-" if summary is None or summary.get(key) is None else f"{summary[key]:.3g}"
     starts = rows[0]["starts"]["episodes"]
-    lines = [f"| actor | env step | fixed start: landed | final height m | lateral error m | paper's numbers | "
-             f"landed of {starts} starts (seed {seed}) | their lateral error m, mean |", "|---|---|---|---|---|---|---|---|"]
+    finals = [r["final"] for r in rows if r.get("final")]
+    header = (f"| actor | env step | fixed start: landed | final height m | lateral error m | paper's numbers | "
+              f"landed of {starts} starts (seed {seed}) | their lateral error m, mean |")
+    if finals:
+        header += f" finalists: landed of {finals[0]['episodes']} starts |"
+    lines = [header, "|" + "---|" * header.count(" |")]
     for row in rows:
         fixed, lateral = row["fixed"], row["starts"]["lateral_error"]
         cells = [row["actor"], "-" if row["step"] is None else str(row["step"]), "-" if fixed is None else ("yes" if fixed["landed"] else "no"),
                  metres(fixed, "final_height"), metres(fixed, "lateral_error"),
                  "-" if fixed is None else ("met" if row["meets_paper"] else "missed"),
                  f"{row['starts']['success_rate']:.0%}", "-" if lateral is None else f"{lateral['mean']:.3g}"]
+        if finals:
+            cells.append("-" if not row["final"] else f"{row['final']['success_rate']:.0%}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -487,7 +530,9 @@ def main(argv):
         raise app.UsageError(f"{command} needs --run <run directory>")
     if command == "candidates":
         seed = SELECTION_SEED if options.seed is None else options.seed
-        print(candidates_table(candidates(options.run, options.episodes or 20, seed, options.jobs), seed))
+        rows = candidates(options.run, options.episodes or 20, seed, options.jobs, options.finalists,
+                          options.final_episodes)
+        print(candidates_table(rows, seed))
     elif command == "ship":
         if not options.name:
             raise app.UsageError("ship needs --name (e.g. land_case1)")
@@ -522,4 +567,8 @@ if __name__ == "__main__":
     flags.DEFINE_integer("seed", None, f"Seed of the starts and turbulence (evaluate, gif: default {REPORT_SEED}; "
                          f"candidates: default {SELECTION_SEED}).")
     flags.DEFINE_integer("jobs", 1, "Actors flown at a time, one process each (candidates).", lower_bound=1)
+    flags.DEFINE_integer("finalists", 0, "The actors that landed the most, flown again on --final_episodes "
+                         "starts (candidates).", lower_bound=0)
+    flags.DEFINE_integer("final_episodes", 100, "Starts the finalists fly, the first --episodes of them "
+                         "the same (candidates).", lower_bound=1)
     app.run(main)

@@ -171,9 +171,19 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     assert rows[1]["starts"] == results.evaluation.evaluate("land_case1", str(run / "policy.pt"), 2, 1,
                                                             perturb=True)["summary"]
     assert all(r["fixed"]["landed"] and r["meets_paper"] and r["starts"]["episodes"] == 2 for r in rows)
+    assert all(r["final"] is None for r in rows)
     assert results.candidates(str(run), episodes=2, jobs=2) == rows   # two processes, the same rows
     table = results.candidates_table(rows, results.SELECTION_SEED)
-    assert "landed of 2 starts (seed 1)" in table
+    assert "landed of 2 starts (seed 1)" in table and "finalists" not in table
+    # Finalists fly more starts of the same seed, the first ones the same as before.
+    with pytest.raises(ValueError, match=r"final_episodes \(2\) must be more than episodes \(2\)"):
+        results.candidates(str(run), episodes=2, finalists=1, final_episodes=2)
+    final_rows = results.candidates(str(run), episodes=2, finalists=1, final_episodes=3)
+    assert [r["starts"] for r in final_rows] == [r["starts"] for r in rows]
+    assert final_rows[0]["final"] == results.evaluation.evaluate("land_case1", str(run / "landed" / "policy-8000.pt"),
+                                                                 3, 1, perturb=True)["summary"]
+    assert final_rows[1]["final"] is None
+    assert "finalists: landed of 3 starts |" in results.candidates_table(final_rows, results.SELECTION_SEED)
     assert re.search(r"\| landed/policy-8000\.pt \| (\d+|-) \| yes \| [\d.]+ \| [\d.]+ \| met \| \d+% \|", table), table
 
     evaluated = results.evaluate_all(["land_case1"], episodes=2, progress=lambda line: None)
@@ -202,6 +212,16 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
     width = int(2 * (240 + 128 + 16) * results.GIF_SCALE)
     assert len(gif) == frames > 5 and gif[0].shape[:2] == (int(180 * results.GIF_SCALE), width)
     assert np.asarray(gif[-1])[:, width // 2 + 2:].max() == 0 and np.asarray(gif[-1])[:, :150].std() > 10
+
+
+def test_candidates_rank_landings_first_then_the_centreline():
+    from mjland import results
+
+    def row(name, rate, lateral):
+        return dict(actor=name, starts=dict(success_rate=rate, lateral_error=None if lateral is None else
+                                            dict(mean=lateral, worst=lateral)))
+    rows = [row("a", 0.8, 0.1), row("b", 0.9, 0.3), row("c", 0.9, 0.2), row("d", 0.0, None)]
+    assert [r["actor"] for r in sorted(rows, key=results._selection_rank)] == ["c", "b", "a", "d"]
 
 
 def test_results_evaluate_merges_tasks_of_one_seed(tmp_path, monkeypatch):
