@@ -39,7 +39,7 @@ class Autopilot:
     FLAPS = 0.35                 # rad, landing flaps
     AIM_X = 18.0                 # m, where the glide path meets the ground
     FINAL_LENGTH = 60.0          # m of straight final planned after a 90 deg turn
-    FINAL_PER_OFFSET = 10.0      # m of extra final per metre of lateral offset
+    FINAL_PER_OFFSET = 15.0      # m of extra final per metre of lateral offset
     AIM_BORDER_MARGIN = 15.0     # m, the aim point stays this far before the far x border
     GLIDE_LIMITS_DEG = (-14.0, -2.0)
     FLARE_TAU = 0.8              # s, time constant of the exponential flare
@@ -52,7 +52,7 @@ class Autopilot:
     BANK_LIMIT = math.radians(30)
     BANK_MARGIN = math.radians(3)   # below the task's roll border
     GROUND_BANK_LIMIT, BANK_PER_METRE = math.radians(4), math.radians(8)   # near the ground
-    K_BANK, ROLL_RATE_LIMIT, K_ROLL_RATE = 2.5, 0.8, 0.3
+    K_BANK, ROLL_RATE_LIMIT, K_ROLL_RATE = 4.0, 0.8, 0.3
     K_GAMMA, K_PITCH, K_PITCH_RATE, K_PITCH_INTEGRAL = 0.5, 1.4, 0.12, 0.6
     K_SPEED = 0.12
     K_SIDESLIP = 1.0

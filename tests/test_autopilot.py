@@ -22,11 +22,14 @@ def test_autopilot_lands_the_paper_cases(task):
     assert episode_return > 0.0
 
 
-def test_autopilot_lands_90_percent_of_random_starts():
+def test_autopilot_lands_90_percent_of_random_starts_near_the_centreline():
     env = mjland.load("land_random", seed=0)
     policy = mjland.load_policy("autopilot", env)
     outcomes = [fly(env, policy)[0] for _ in range(50)]
     assert np.mean([o["landed"] for o in outcomes]) >= 0.9
+    # A teacher with margin under the 0.5 m limit: its students scatter around its touchdowns.
+    # (The gains before K_BANK 4 and FINAL_PER_OFFSET 15 averaged 0.16 m on these starts; now 0.10.)
+    assert np.mean([o["lateral_error"] for o in outcomes if o["lateral_error"] is not None]) < 0.13
 
 
 def test_autopilot_needs_its_feedback():
