@@ -173,7 +173,7 @@ def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = Non
     lines = [f"# policies/{name}.pt", "",
              f"Image-only actor (the `{flags_json['settings']['agent']}` preset) trained on "
              f"`{flags_json['settings']['task']}`, seed {flags_json['settings']['seed']}, on "
-             f"{flags_json['versions'].get('machine', 'this machine')}.", "",
+             f"{flags_json['versions'].get('machine', 'this machine')}{_commit_clause(flags_json)}.", "",
              "Commands (a `--resume` continues the run from its last checkpoint; resumes are exact):", "", "```sh",
              *earlier, *train_commands(flags_json, os.path.basename(os.path.normpath(run))),
              f"cp {os.path.relpath(source, ROOT)} policies/{name}.pt", "```", "",
@@ -196,6 +196,19 @@ def ship(run: str, name: str, best: bool, note: str = "", landed_step: int = Non
     with open(summary, "w") as f:
         f.write("\n".join(lines))
     return [target, os.path.join(POLICIES, f"{name}.flags.json"), curve_path, summary]
+
+
+def _commit_clause(flags_json: dict) -> str:
+    """", code at commit X (resumed at Y)" from a run's flags.json; "" for runs that predate the record."""
+    def short(commit):
+        return commit[:12] + ("+modified" if commit.endswith("+modified") else "")
+    first = flags_json["versions"].get("mjland_commit")
+    later = [r["mjland_commit"] for r in flags_json.get("resumes", []) if r.get("mjland_commit")]
+    if not first and not later:
+        return ""
+    clause = f", code at commit {short(first)}" if first else ", code at an unrecorded commit"
+    resumed = [short(c) for c in dict.fromkeys(later) if c != first]
+    return clause + (f" (resumed at {', '.join(resumed)})" if resumed else "")
 
 
 def _shipped_commands(policy: str, run_name: str) -> list:

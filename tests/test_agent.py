@@ -325,9 +325,29 @@ def test_resume_records_the_steps_of_each_leg(tmp_path):
     train.train(_settings(steps=60), _config(), logdir, resume=True, progress=_quiet)
     saved = json.load(open(os.path.join(logdir, "flags.json")))
     assert saved["settings"]["steps"] == 60
-    assert saved["resumes"] == [dict(from_steps=30, to_steps=60, wall_budget_s=None)]
+    assert saved["resumes"] == [dict(from_steps=30, to_steps=60, wall_budget_s=None,
+                                     mjland_commit=train.source_commit())]
+    assert saved["versions"]["mjland_commit"] == train.source_commit()
     first, resumed = train_commands(saved, "run")
     assert first.endswith("--steps 30 --wall_budget_s 600") and resumed.endswith("--steps 60 --resume")
+
+
+def test_source_commit_names_the_checkout_and_its_changes(tmp_path):
+    import subprocess
+    assert train.source_commit(str(tmp_path)) is None       # not a git checkout (an installed wheel)
+    def git(*args):
+        return subprocess.run(["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t", *args],
+                              check=True, capture_output=True, text=True).stdout.strip()
+    git("init", "-q")
+    (tmp_path / "aero.py").write_text("CL_ALPHA = 5.0\n")
+    git("add", "aero.py")
+    git("commit", "-qm", "flight model")
+    head = git("rev-parse", "HEAD")
+    assert train.source_commit(str(tmp_path)) == head
+    (tmp_path / "notes.txt").write_text("untracked files are not the code\n")
+    assert train.source_commit(str(tmp_path)) == head
+    (tmp_path / "aero.py").write_text("CL_ALPHA = 4.0\n")
+    assert train.source_commit(str(tmp_path)) == head + "+modified"
 
 
 def test_downsampling_encodes_the_average_pooled_image():

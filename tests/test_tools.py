@@ -224,6 +224,15 @@ def test_candidates_rank_landings_first_then_the_centreline():
     assert [r["actor"] for r in sorted(rows, key=results._selection_rank)] == ["c", "b", "a", "d"]
 
 
+def test_shipped_summary_names_the_code_commit():
+    from mjland import results
+    a, b = "a" * 40, "b" * 40 + "+modified"
+    assert results._commit_clause(dict(versions=dict(machine="CPU"))) == ""    # a run from before the record
+    assert results._commit_clause(dict(versions=dict(mjland_commit=a))) == f", code at commit {a[:12]}"
+    resumed = dict(versions=dict(mjland_commit=a), resumes=[dict(mjland_commit=a), dict(mjland_commit=b)])
+    assert results._commit_clause(resumed) == f", code at commit {a[:12]} (resumed at {'b' * 12}+modified)"
+
+
 def test_results_evaluate_merges_tasks_of_one_seed(tmp_path, monkeypatch):
     """Evaluations of different tasks add up in docs/results.json; one of another seed replaces them."""
     from mjland import results

@@ -1,7 +1,8 @@
 """The training loop: `python train.py --task land_case1 [--agent fast|paper] [--steps N] ...`.
 
 A run directory (`--logdir`, default runs/<task>-<agent>-seed<seed>) holds:
-  flags.json        every flag, the resolved agent config, library versions and the machine;
+  flags.json        every flag, the resolved agent config, library versions, the code's git commit
+                    (of the first run and of each resume) and the machine;
   metrics.csv       step, updates, wall_s, name, value (the same scalars as TensorBoard);
   events.*          TensorBoard scalars;
   checkpoint.pt     agent, optimisers, noise, RNG states and counters, written atomically at
@@ -22,6 +23,7 @@ import json
 import math
 import os
 import platform
+import subprocess
 import sys
 import time
 from importlib import metadata
@@ -104,7 +106,24 @@ def option_text(value) -> str:
 def versions() -> dict:
     names = ("mjland", "torch", "mujoco", "dm-control", "numpy")
     return dict({n: metadata.version(n) for n in names}, python=platform.python_version(),
-                machine=f"{_cpu_model()}, {os.cpu_count()} CPUs", cuda=torch.cuda.is_available())
+                machine=f"{_cpu_model()}, {os.cpu_count()} CPUs", cuda=torch.cuda.is_available(),
+                mjland_commit=source_commit())
+
+
+def source_commit(path: str = os.path.dirname(os.path.abspath(mjland.__file__))):
+    """The git commit of the code at `path`, with "+modified" when tracked files differ from it; None
+    outside a git checkout (an installed wheel) or without git. A run records it: the autopilot that
+    labels its demonstrations, the flight model and the agent are the code's, not the version number's."""
+    def git(*args):
+        return subprocess.run(["git", "-C", path, *args], capture_output=True, text=True, timeout=30)
+    try:
+        head = git("rev-parse", "HEAD")
+        if head.returncode != 0:
+            return None
+        modified = git("status", "--porcelain", "--untracked-files=no").stdout.strip()
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return head.stdout.strip() + ("+modified" if modified else "")
 
 
 def _cpu_model() -> str:
@@ -462,7 +481,8 @@ def prepare_logdir(logdir: str, settings: RunSettings, config: Config, resume: b
                              + _differences({k: before.get(k) for k in changed}, {k: now.get(k) for k in changed}))
         # The record keeps the steps asked for first and those of every resume.
         saved.setdefault("resumes", []).append(dict(from_steps=saved["settings"]["steps"], to_steps=settings.steps,
-                                                    wall_budget_s=settings.wall_budget_s))
+                                                    wall_budget_s=settings.wall_budget_s,
+                                                    mjland_commit=source_commit()))
         saved["settings"].update(steps=settings.steps, device=settings.device)
         _atomic_json(saved, flags_path)
     elif os.path.exists(os.path.join(logdir, "checkpoint.pt")):
