@@ -345,9 +345,16 @@ def test_source_commit_names_the_checkout_and_its_changes(tmp_path):
     head = git("rev-parse", "HEAD")
     assert train.source_commit(str(tmp_path)) == head
     (tmp_path / "notes.txt").write_text("untracked files are not the code\n")
+    (tmp_path / "results.json").write_text("{}\n")
+    git("add", "results.json")
+    git("commit", "-qm", "results")
+    head = git("rev-parse", "HEAD")
+    (tmp_path / "results.json").write_text('{"landed": 1}\n')   # results written meanwhile are not the code
     assert train.source_commit(str(tmp_path)) == head
     (tmp_path / "aero.py").write_text("CL_ALPHA = 4.0\n")
     assert train.source_commit(str(tmp_path)) == head + "+modified"
+    (tmp_path / "mjland").mkdir()     # asked from a folder below the top, as mjland/ is
+    assert train.source_commit(str(tmp_path / "mjland")) == head + "+modified"
 
 
 def test_downsampling_encodes_the_average_pooled_image():

@@ -110,17 +110,23 @@ def versions() -> dict:
                 mjland_commit=source_commit())
 
 
+CODE_FILES = ("*.py", "*.xml", "*.toml")   # git pathspecs: what a run's behaviour depends on
+
+
 def source_commit(path: str = os.path.dirname(os.path.abspath(mjland.__file__))):
-    """The git commit of the code at `path`, with "+modified" when tracked files differ from it; None
-    outside a git checkout (an installed wheel) or without git. A run records it: the autopilot that
-    labels its demonstrations, the flight model and the agent are the code's, not the version number's."""
+    """The git commit of the code at `path`, with "+modified" when tracked code (Python, MJCF, TOML)
+    differs from it; None outside a git checkout (an installed wheel) or without git. A run records
+    it: the autopilot that labels its demonstrations, the flight model and the agent are the code's,
+    not the version number's. Results and docs written meanwhile do not count."""
     def git(*args):
         return subprocess.run(["git", "-C", path, *args], capture_output=True, text=True, timeout=30)
     try:
         head = git("rev-parse", "HEAD")
         if head.returncode != 0:
             return None
-        modified = git("status", "--porcelain", "--untracked-files=no").stdout.strip()
+        # Pathspecs from the top of the checkout (":/"), not from `path`: the models and train.py too.
+        modified = git("status", "--porcelain", "--untracked-files=no", "--",
+                       *(f":/{spec}" for spec in CODE_FILES)).stdout.strip()
     except (OSError, subprocess.TimeoutExpired):
         return None
     return head.stdout.strip() + ("+modified" if modified else "")
