@@ -47,6 +47,7 @@ class Autopilot:
     FLARE_IDLE_HEIGHT = 1.0      # m, throttle stays idle below this height
     BELLY_HEIGHT = 0.115         # m, centre-of-mass height when resting on the belly
     L1 = 16.0                    # m, L1 guidance distance near the centreline
+    COURSE_MARGIN = math.radians(10)     # the L1 course stays this far inside the task's yaw border
     ARC_MIN_HEADING = math.radians(12)   # converging faster than this: fly a tangent arc
     ROLL_IN_TIME = 1.2           # s, lateral distance allowed for rolling into the arc
     BANK_LIMIT = math.radians(30)
@@ -96,7 +97,7 @@ class Autopilot:
             radius = max(room / (1.0 - math.cos(heading_error)), 1.0)
             accel_left = math.copysign(ground_speed * ground_speed / radius, -heading_error)
         else:
-            accel_left = self._l1_acceleration(y, track, ground_speed)
+            accel_left = self._l1_acceleration(y, track, ground_speed, self._course_limits())
         # Wings come level near the ground (no wingtip strike, roll within the landing limit).
         bank_limit = min(self._bank_limit, self.GROUND_BANK_LIMIT + self.BANK_PER_METRE * max(z - self.BELLY_HEIGHT, 0.0))
         bank_cmd = _clip(-math.atan(accel_left / GRAVITY), -bank_limit, bank_limit)
@@ -140,10 +141,22 @@ class Autopilot:
             throttle = _clip(thrust / aero.MAX_THRUST + self.K_SPEED * (self.APPROACH_SPEED - airspeed), 0.0, 1.0)
         return np.array([aileron, -aileron, elevator, rudder, self.FLAPS, throttle])
 
-    def _l1_acceleration(self, y, track, ground_speed):
-        """Leftward acceleration (m/s^2) towards a point L1 ahead on the centreline."""
+    def _course_limits(self):
+        """Courses (rad, left of +x) the L1 point may lie along: inside the episode's yaw border."""
+        yaw_range = getattr(self._env.task, "yaw_range", None)
+        if yaw_range is None:
+            return -math.pi, math.pi
+        return yaw_range[0] + self.COURSE_MARGIN, yaw_range[1] - self.COURSE_MARGIN
+
+    def _l1_acceleration(self, y, track, ground_speed, course_limits):
+        """Leftward acceleration (m/s^2) towards a point L1 ahead on the centreline.
+
+        The point's bearing is held within course_limits (rad): an intercept steeper
+        than the yaw border allows would end the episode before reaching the line.
+        """
         ahead = math.sqrt(self.L1 * self.L1 - y * y) if abs(y) < self.L1 else 0.0
-        eta = math.atan2(-y, ahead) - track
+        bearing = _clip(math.atan2(-y, ahead), *course_limits)
+        eta = bearing - track
         eta = _clip(math.atan2(math.sin(eta), math.cos(eta)), -math.pi / 2, math.pi / 2)
         return 2.0 * ground_speed * ground_speed / self.L1 * math.sin(eta)
 

@@ -194,7 +194,7 @@ class Landing(base.Task):
         if self._turbulence:
             self._turbulence.reset()
         lo, hi = sorted((start.heading, 0.0))
-        self._yaw_range = (lo - self.borders.yaw_margin, hi + self.borders.yaw_margin)
+        self.yaw_range = (lo - self.borders.yaw_margin, hi + self.borders.yaw_margin)
         self._ended_by = None
         self.outcome = None
         super().initialize_episode(physics)
@@ -230,7 +230,7 @@ class Landing(base.Task):
         if not (b.x[0] <= x <= b.x[1] and b.y[0] <= y <= b.y[1] and b.z[0] <= z <= b.z[1]):
             return "position_border"
         roll, pitch, yaw = physics.orientation()
-        if abs(pitch) > b.pitch or abs(roll) > b.roll or not self._yaw_range[0] <= yaw <= self._yaw_range[1]:
+        if abs(pitch) > b.pitch or abs(roll) > b.roll or not self.yaw_range[0] <= yaw <= self.yaw_range[1]:
             return "attitude_border"
         if physics.time() >= self._time_limit - 0.5 * physics.timestep():
             return "time_limit"

@@ -470,6 +470,34 @@ def test_init_policy_starts_the_actor_from_a_trained_one(tmp_path):
     assert not (tmp_path / "wider").exists() and not (tmp_path / "none").exists()
 
 
+def test_init_policy_widens_a_shorter_frame_stack_to_act_as_it_did(tmp_path):
+    train.train(_settings(steps=30), _config(), str(tmp_path / "first"), progress=_quiet)
+    single = str(tmp_path / "first" / "policy.pt")
+    stacked = dataclasses.replace(_config(), frame_stack=3)
+    tuned = train.Trainer(_settings(steps=30, init_policy=single), stacked, str(tmp_path / "tuned"), resume=False)
+    env = mjland.load("land_case1")
+    old = mjland.load_policy(single, env)
+    timestep = env.reset()
+    frames = [timestep.observation["image"]]
+    for _ in range(2):
+        timestep = env.step(old(timestep))
+        frames.append(timestep.observation["image"])
+    stack = np.concatenate(frames, axis=-1)                # oldest first, as FrameStack builds it
+    assert tuned.agent.actor.encoder.net[0].in_channels == 3
+    with torch.no_grad():
+        widened = tuned.agent.actor(torch.as_tensor(stack[None]))[0].numpy()
+        newest = old.actor(torch.as_tensor(frames[-1][None]))[0].numpy()
+        oldest = old.actor(torch.as_tensor(frames[0][None]))[0].numpy()
+    np.testing.assert_allclose(widened, newest, atol=1e-5)  # reads the newest image as the file did
+    assert not np.allclose(newest, oldest)                  # (and the frames differ enough to tell)
+    # Narrowing is refused, before the run directory exists.
+    train.train(_settings(steps=30), stacked, str(tmp_path / "three"), progress=_quiet)
+    with pytest.raises(ValueError, match="frame_stack: saved 3, now 1"):
+        train.train(_settings(init_policy=str(tmp_path / "three" / "policy.pt")), _config(),
+                    str(tmp_path / "narrow"), progress=_quiet)
+    assert not (tmp_path / "narrow").exists()
+
+
 def test_actor_average_follows_polyak_and_is_what_evaluations_and_policies_use(tmp_path):
     """average <- tau * actor + (1 - tau) * average after each actor step, by hand for one step; the
     noise-free action and policy.pt come from the average, exploration from the actor; a resumed

@@ -14,7 +14,8 @@ A run directory (`--logdir`, default runs/<task>-<agent>-seed<seed>) holds:
                     criteria (the paper's touchdown errors) than policy_best.pt's.
 `--resume` continues from checkpoint.pt with the same flags (except --steps, which may grow).
 `--init_policy P` starts a new run's actor from a trained policy.pt (fine-tuning); the rest of the
-agent, the replay and the counters start afresh.
+agent, the replay and the counters start afresh. With a longer `--frame_stack` than P's, the actor
+starts reading the newest images as P did and the older ones with zero weights.
 """
 
 import csv
@@ -37,6 +38,7 @@ from mjland.agent import checkpoint as ckpt
 from mjland.agent.config import PRESETS, Config, preset, from_saved
 from mjland.agent.ddpg import DDPG
 from mjland.agent.frames import FrameStack
+from mjland.agent.networks import widen_frame_stack
 from mjland.agent.replay import ImageReplay
 from mjland.autopilot import Autopilot
 from mjland.evaluate import fly, summarise
@@ -67,7 +69,8 @@ def define_flags(flag_values=flags.FLAGS):
     flags.DEFINE_string("turbulence", None, "Train under turbulence: light, moderate, severe or W20 in m/s.",
                         **define)
     flags.DEFINE_string("init_policy", None, "Start the actor (and its target) from this policy.pt's weights: "
-                        "fine-tuning a shipped policy. Its network options must match the agent's.", **define)
+                        "fine-tuning a shipped policy. Its network options must match the agent's, except "
+                        "that --frame_stack may be longer (the older images start with zero weights).", **define)
     for field in dataclasses.fields(Config):   # every agent option is a flag overriding the preset
         flags.DEFINE_string(field.name, None, f"Agent option (default from the preset): {field.type}.", **define)
 
@@ -442,14 +445,28 @@ class Trainer:
 
 
 def read_init_policy(path: str, config: Config) -> dict:
-    """The policy file of --init_policy, or ValueError when its actor's network is not `config`'s."""
+    """The policy file of --init_policy, or ValueError when its actor's network is not `config`'s.
+
+    A longer frame stack than the file's is allowed: its actor is widened to read the newest of
+    `config.frame_stack` images as it read its own (`networks.widen_frame_stack`).
+    """
     policy = ckpt.load_policy_file(path)
     network = ("conv_channels", "downsample", "frame_stack", "actor_hidden")
     theirs, mine = ({k: getattr(c, k) for k in network} for c in (policy["config"], config))
+    if theirs["frame_stack"] < mine["frame_stack"]:
+        theirs["frame_stack"] = mine["frame_stack"]
+        policy = dict(policy, actor=_widened_actor(policy["actor"], config.frame_stack))
     if theirs != mine:
         raise ValueError(f"--init_policy {path}: its actor's network differs from this agent's: "
                          f"{_differences(theirs, mine)}")
     return policy
+
+
+def _widened_actor(actor_weights: dict, frames: int) -> dict:
+    prefix = "encoder."
+    encoder = widen_frame_stack({k[len(prefix):]: v for k, v in actor_weights.items() if k.startswith(prefix)},
+                                frames)
+    return dict(actor_weights, **{prefix + k: v for k, v in encoder.items()})
 
 
 def _differences(saved: dict, current: dict) -> str:
