@@ -17,28 +17,44 @@ import json
 import os
 import subprocess
 import sys
+from typing import NamedTuple
 
 from absl import app, flags
 
 from mjland.agent.train import option_text
 from mjland.results import DOCS, ROOT, read_curve
 
-# name: (preset, overrides, what it measures). Leave-one-out from `fast`, plus the two options that
-# `fast` does not use (random shift, a DrQ-v2 shared encoder with an image critic), plus `paper`.
+class Variant(NamedTuple):
+    agent: str                  # preset
+    overrides: dict             # agent options changed from the preset
+    description: str            # what it measures
+    settings: dict = {}         # run settings (train.py flags that are not agent options)
+
+
+# Leave-one-out from `fast`, plus the two options that `fast` does not use (random shift, a DrQ-v2
+# shared encoder with an image critic), plus `paper`; then `dagger` (the shipped policies' preset)
+# and the options its runs added one at a time.
 VARIANTS = {
-    "paper": ("paper", {}, "the paper's DDPG: image critic, 1 update per step, no demonstrations"),
-    "fast": ("fast", {}, "the fast preset (config.py)"),
-    "image_critic": ("fast", dict(critic_input="image"), "fast with an image critic (own encoder), not the state critic"),
-    "shared_encoder": ("fast", dict(critic_input="image", shared_encoder=True),
-                       "fast with an image critic whose encoder the actor shares (DrQ-v2)"),
-    "no_td3": ("fast", dict(twin_critics=False, target_noise=0.0, policy_delay=1),
-               "fast without twin critics, target smoothing and delayed actor updates"),
-    "one_step": ("fast", dict(n_step=1), "fast with 1-step instead of 3-step returns"),
-    "full_resolution": ("fast", dict(downsample=1), "fast with the actor on 128x128, not 64x64"),
-    "no_demos": ("fast", dict(demo_episodes=0, bc_pretrain_updates=0, bc_weight=0.0),
-                 "fast without autopilot demonstrations and behaviour cloning"),
-    "update_every_step": ("fast", dict(update_every=1), "fast with one update per env step, not per 2"),
-    "random_shift": ("fast", dict(augment_pad=4), "fast plus random-shift augmentation (4 px)"),
+    "paper": Variant("paper", {}, "the paper's DDPG: image critic, 1 update per step, no demonstrations"),
+    "fast": Variant("fast", {}, "the fast preset (config.py)"),
+    "image_critic": Variant("fast", dict(critic_input="image"),
+                            "fast with an image critic (own encoder), not the state critic"),
+    "shared_encoder": Variant("fast", dict(critic_input="image", shared_encoder=True),
+                              "fast with an image critic whose encoder the actor shares (DrQ-v2)"),
+    "no_td3": Variant("fast", dict(twin_critics=False, target_noise=0.0, policy_delay=1),
+                      "fast without twin critics, target smoothing and delayed actor updates"),
+    "one_step": Variant("fast", dict(n_step=1), "fast with 1-step instead of 3-step returns"),
+    "full_resolution": Variant("fast", dict(downsample=1), "fast with the actor on 128x128, not 64x64"),
+    "no_demos": Variant("fast", dict(demo_episodes=0, bc_pretrain_updates=0, bc_weight=0.0),
+                        "fast without autopilot demonstrations and behaviour cloning"),
+    "update_every_step": Variant("fast", dict(update_every=1), "fast with one update per env step, not per 2"),
+    "random_shift": Variant("fast", dict(augment_pad=4), "fast plus random-shift augmentation (4 px)"),
+    "dagger": Variant("dagger", {}, "fast plus DAgger: the autopilot labels every transition (config.py)"),
+    "dagger_perturb": Variant("dagger", {}, "dagger trained and evaluated on starts perturbed around the case (--perturb)",
+                              dict(perturb=True)),
+    "dagger_frame_stack": Variant("dagger", dict(frame_stack=3), "dagger with the actor on the last 3 images"),
+    "dagger_average": Variant("dagger", dict(actor_average_tau=0.0005),
+                              "dagger, evaluating a Polyak average of the actor's weights (tau 5e-4)"),
 }
 
 
@@ -47,11 +63,11 @@ def run_dir(task: str, name: str, seed: int) -> str:
 
 
 def command(task: str, name: str, seed: int, budget_s: float, eval_every: int) -> list:
-    agent, overrides, _ = VARIANTS[name]
-    args = [sys.executable, "-m", "mjland.agent.train", f"--task={task}", f"--agent={agent}", f"--seed={seed}",
+    variant = VARIANTS[name]
+    args = [sys.executable, "-m", "mjland.agent.train", f"--task={task}", f"--agent={variant.agent}", f"--seed={seed}",
             "--steps=100000000", f"--wall_budget_s={budget_s}", f"--eval_every={eval_every}", "--eval_episodes=1",
             "--checkpoint_every=100000000", f"--logdir={run_dir(task, name, seed)}"]
-    for key, value in overrides.items():
+    for key, value in {**variant.overrides, **variant.settings}.items():
         args.append(f"--{key}={option_text(value)}")
     return args
 
@@ -109,7 +125,7 @@ def table(task: str) -> str:
         for path in [p for p in paths if os.path.exists(os.path.join(p, "metrics.csv"))]:
             s = summarise_run(path)
             budget = json.load(open(os.path.join(path, "flags.json")))["settings"].get("wall_budget_s")
-            cells = [name, VARIANTS[name][2], path.rsplit("-seed", 1)[1], f"{budget:.0f}", str(s["steps"]),
+            cells = [name, VARIANTS[name].description, path.rsplit("-seed", 1)[1], f"{budget:.0f}", str(s["steps"]),
                      str(s["updates"]), str(s["evaluations"]), str(s["landed"]), str(s["paper_criterion"]),
                      "-" if s["first_landing_s"] is None else f"{s['first_landing_s']:.0f}",
                      f"{s['best_return']:.1f}", f"{s['last3_return']:.1f}",

@@ -261,13 +261,14 @@ def test_ablation_variants_are_valid_train_commands(tmp_path):
     from mjland import ablation
     from mjland.agent import train
     from mjland.agent.config import preset
-    for name, (agent, overrides, _) in ablation.VARIANTS.items():
+    for name, variant in ablation.VARIANTS.items():
         values = flags.FlagValues()
         train.define_flags(values)
         args = ablation.command("land_case1", name, 0, 60.0, 1000)
         assert args[1:3] == ["-m", "mjland.agent.train"]
         values(["train"] + args[3:])
-        assert preset(values.agent, **train.agent_overrides(values)) == preset(agent, **overrides)
+        assert preset(values.agent, **train.agent_overrides(values)) == preset(variant.agent, **variant.overrides)
+        assert values.perturb == variant.settings.get("perturb", False)
         assert values.wall_budget_s == 60.0 and values.logdir.endswith(f"land_case1-{name}-seed0")
 
 
@@ -292,5 +293,5 @@ def test_ablation_summary_of_a_run(tmp_path, monkeypatch):
                      paper_criterion=1, best_return=130.0, last3_return=pytest.approx((90 + 130 + 60) / 3),
                      best_lateral=0.1)
     rows = [line for line in ablation.table("land_case1").splitlines() if line.startswith("| no_td3")]
-    assert rows == ["| no_td3 | " + ablation.VARIANTS["no_td3"][2] + " | 3 | 360 | 8000 | 4000 | 4 | 1 | 1 | 120 | "
+    assert rows == ["| no_td3 | " + ablation.VARIANTS["no_td3"].description + " | 3 | 360 | 8000 | 4000 | 4 | 1 | 1 | 120 | "
                     "130.0 | 93.3 | 0.10 |"]
