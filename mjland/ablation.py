@@ -6,9 +6,11 @@ wall-clock budget, then the runs' noise-free evaluations are tabulated.
     python -m mjland.ablation --task land_case1 --table_only                   # tabulate existing runs
 
 Runs go to runs/ablation/<task>-<variant>-seed<seed> (their replay files are deleted afterwards: only
-metrics.csv and flags.json are needed; a variant and seed already run is not run again); the table of
-every run of the task found there goes to docs/ablation.md. With --parallel 2 two runs
-share the machine at a time, each with one torch thread, so every variant sees the same conditions.
+metrics.csv and flags.json are needed). Each run's summary is recorded in docs/ablation.json, which is
+committed, so a clone without the runs keeps their rows; a variant and seed already recorded or run is
+not run again. The table of every recorded run of the task goes to docs/ablation.md. With --parallel 2
+two runs share the machine at a time, each with one torch thread, so every variant sees the same
+conditions.
 """
 
 import csv
@@ -23,6 +25,8 @@ from absl import app, flags
 
 from mjland.agent.train import option_text
 from mjland.results import DOCS, ROOT, read_curve
+
+ABLATION_JSON = os.path.join(DOCS, "ablation.json")
 
 class Variant(NamedTuple):
     agent: str                  # preset
@@ -113,24 +117,50 @@ def summarise_run(path: str) -> dict:
                 best_lateral=min((row["lateral_error"] for row in touchdowns), default=None))
 
 
-def table(task: str) -> str:
-    """Every run of `task` under runs/ablation, by variant then seed."""
+def load_records() -> dict:
+    """docs/ablation.json: {task: {"<variant>-seed<seed>": run summary plus variant, seed, budget_s}}."""
+    if not os.path.exists(ABLATION_JSON):
+        return {}
+    with open(ABLATION_JSON) as f:
+        return json.load(f)
+
+
+def record_runs(task: str) -> dict:
+    """Records the summary of every run of `task` under runs/ablation in docs/ablation.json, keeping
+    the records of runs no longer on disk; returns the task's records."""
+    records = load_records()
+    recorded = records.setdefault(task, {})
+    for name in VARIANTS:
+        for path in sorted(glob.glob(os.path.join(os.path.dirname(run_dir(task, name, 0)), f"{task}-{name}-seed*"))):
+            if not os.path.exists(os.path.join(path, "metrics.csv")):
+                continue
+            seed = int(path.rsplit("-seed", 1)[1])
+            with open(os.path.join(path, "flags.json")) as f:
+                budget = json.load(f)["settings"].get("wall_budget_s")
+            recorded[f"{name}-seed{seed}"] = dict(variant=name, seed=seed, budget_s=budget, **summarise_run(path))
+    os.makedirs(DOCS, exist_ok=True)
+    with open(ABLATION_JSON + ".tmp", "w") as f:
+        json.dump(records, f, indent=1, sort_keys=True)
+    os.replace(ABLATION_JSON + ".tmp", ABLATION_JSON)
+    return recorded
+
+
+def table(task: str, records: dict) -> str:
+    """The recorded runs of `task` (`record_runs`), by variant then seed."""
     header = ("| variant | what it changes | seed | budget s | env steps | updates | evaluations | landed | paper criterion | "
               "first landing s | best return | mean return, last 3 | best lateral error m |")
     lines = [f"Task {task}; each run trains for its wall-clock budget (warm start included), with noise-free "
              f"evaluations every few thousand env steps; `python -m mjland.ablation --task {task} --budget_s B "
              "--seeds S`.", "", header, "|" + "---|" * (header.count("|") - 1)]
-    for name in VARIANTS:
-        paths = sorted(glob.glob(os.path.join(os.path.dirname(run_dir(task, name, 0)), f"{task}-{name}-seed*")))
-        for path in [p for p in paths if os.path.exists(os.path.join(p, "metrics.csv"))]:
-            s = summarise_run(path)
-            budget = json.load(open(os.path.join(path, "flags.json")))["settings"].get("wall_budget_s")
-            cells = [name, VARIANTS[name].description, path.rsplit("-seed", 1)[1], f"{budget:.0f}", str(s["steps"]),
-                     str(s["updates"]), str(s["evaluations"]), str(s["landed"]), str(s["paper_criterion"]),
-                     "-" if s["first_landing_s"] is None else f"{s['first_landing_s']:.0f}",
-                     f"{s['best_return']:.1f}", f"{s['last3_return']:.1f}",
-                     "-" if s["best_lateral"] is None else f"{s['best_lateral']:.2f}"]
-            lines.append("| " + " | ".join(cells) + " |")
+    order = {name: i for i, name in enumerate(VARIANTS)}
+    for s in sorted(records.values(), key=lambda r: (order.get(r["variant"], len(order)), r["variant"], r["seed"])):
+        variant = VARIANTS.get(s["variant"])
+        cells = [s["variant"], variant.description if variant else "(no longer a variant)", str(s["seed"]),
+                 f"{s['budget_s']:.0f}", str(s["steps"]), str(s["updates"]), str(s["evaluations"]), str(s["landed"]),
+                 str(s["paper_criterion"]), "-" if s["first_landing_s"] is None else f"{s['first_landing_s']:.0f}",
+                 f"{s['best_return']:.1f}", f"{s['last3_return']:.1f}",
+                 "-" if s["best_lateral"] is None else f"{s['best_lateral']:.2f}"]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -143,9 +173,10 @@ def main(argv):
         raise ValueError(f"--variants: unknown {unknown}; valid: {', '.join(VARIANTS)}")
     seeds = [int(seed) for seed in options.seeds.split(",")]
     if not options.table_only:
-        train_variants([(name, seed) for seed in seeds for name in names], options.task, options.budget_s,
-                       options.eval_every, options.parallel)
-    text = table(options.task)
+        recorded = load_records().get(options.task, {})
+        train_variants([(name, seed) for seed in seeds for name in names if f"{name}-seed{seed}" not in recorded],
+                       options.task, options.budget_s, options.eval_every, options.parallel)
+    text = table(options.task, record_runs(options.task))
     os.makedirs(DOCS, exist_ok=True)
     with open(os.path.join(DOCS, "ablation.md"), "w") as f:
         f.write(f"# Agent options, one at a time\n\n{text}\n")
@@ -159,5 +190,5 @@ if __name__ == "__main__":
     flags.DEFINE_integer("eval_every", 2000, "Env steps between evaluations.", lower_bound=1)
     flags.DEFINE_integer("parallel", 2, "Variants trained at a time.", lower_bound=1)
     flags.DEFINE_string("variants", None, f"Comma-separated subset of: {', '.join(VARIANTS)}.")
-    flags.DEFINE_bool("table_only", False, "Only tabulate existing runs.")
+    flags.DEFINE_bool("table_only", False, "Only record and tabulate existing runs.")
     app.run(main)

@@ -274,24 +274,40 @@ def test_ablation_variants_are_valid_train_commands(tmp_path):
 
 def test_ablation_summary_of_a_run(tmp_path, monkeypatch):
     import csv
+    import shutil
 
     from mjland import ablation
     monkeypatch.setattr(ablation, "ROOT", str(tmp_path))
-    run = tmp_path / "runs" / "ablation" / "land_case1-no_td3-seed3"
-    run.mkdir(parents=True)
-    json.dump(dict(settings=dict(wall_budget_s=360.0)), open(run / "flags.json", "w"))
-    with open(run / "metrics.csv", "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["step", "updates", "wall_s", "name", "value"])
-        for step, wall, ret, landed, lateral in ((2000, 40, 5.0, 0, None), (4000, 80, 90.0, 0, 0.9),
-                                                 (6000, 120, 130.0, 1, 0.1), (8000, 160, 60.0, 0, 2.0)):
-            for key, value in (("return", ret), ("success_rate", landed), ("final_height", 0.15),
-                               ("lateral_error", lateral)):
-                writer.writerow([step, step // 2, wall, f"eval/{key}", value])
+    monkeypatch.setattr(ablation, "DOCS", str(tmp_path / "docs"))
+    monkeypatch.setattr(ablation, "ABLATION_JSON", str(tmp_path / "docs" / "ablation.json"))
+
+    def fake_run(name, seed):
+        run = tmp_path / "runs" / "ablation" / f"land_case1-{name}-seed{seed}"
+        run.mkdir(parents=True)
+        json.dump(dict(settings=dict(wall_budget_s=360.0)), open(run / "flags.json", "w"))
+        with open(run / "metrics.csv", "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(["step", "updates", "wall_s", "name", "value"])
+            for step, wall, ret, landed, lateral in ((2000, 40, 5.0, 0, None), (4000, 80, 90.0, 0, 0.9),
+                                                     (6000, 120, 130.0, 1, 0.1), (8000, 160, 60.0, 0, 2.0)):
+                for key, value in (("return", ret), ("success_rate", landed), ("final_height", 0.15),
+                                   ("lateral_error", lateral)):
+                    writer.writerow([step, step // 2, wall, f"eval/{key}", value])
+        return run
+
+    run = fake_run("no_td3", 3)
     s = ablation.summarise_run(str(run))
     assert s == dict(steps=8000, wall_s=160, updates=4000, evaluations=4, landed=1, first_landing_s=120,
                      paper_criterion=1, best_return=130.0, last3_return=pytest.approx((90 + 130 + 60) / 3),
                      best_lateral=0.1)
-    rows = [line for line in ablation.table("land_case1").splitlines() if line.startswith("| no_td3")]
-    assert rows == ["| no_td3 | " + ablation.VARIANTS["no_td3"].description + " | 3 | 360 | 8000 | 4000 | 4 | 1 | 1 | 120 | "
-                    "130.0 | 93.3 | 0.10 |"]
+    row = ("| no_td3 | " + ablation.VARIANTS["no_td3"].description + " | 3 | 360 | 8000 | 4000 | 4 | 1 | 1 | 120 | "
+           "130.0 | 93.3 | 0.10 |")
+    assert [line for line in ablation.table("land_case1", ablation.record_runs("land_case1")).splitlines()
+            if line.startswith("| no_td3")] == [row]
+    # The run's directory gone (a fresh clone), another run recorded: the first keeps its row, in
+    # the order of VARIANTS.
+    shutil.rmtree(run)
+    fake_run("fast", 0)
+    lines = [line for line in ablation.table("land_case1", ablation.record_runs("land_case1")).splitlines()
+             if line.startswith("| fast |") or line.startswith("| no_td3")]
+    assert lines[1] == row and lines[0].startswith("| fast | ") and len(lines) == 2
