@@ -28,6 +28,7 @@ from mjland.results import DOCS, ROOT, read_curve
 
 ABLATION_JSON = os.path.join(DOCS, "ablation.json")
 
+
 class Variant(NamedTuple):
     agent: str                  # preset
     overrides: dict             # agent options changed from the preset

@@ -5,7 +5,8 @@ State feedback on the privileged flight state (mjland.tasks.STATE_LAYOUT):
 * lateral: L1 guidance onto the runway centreline (Park, Deyst and How, 2004):
   a lateral acceleration 2 V^2 / L1 sin(eta) towards a point L1 ahead on the
   centreline, turned into a bank command (limited below the task's roll border),
-  tracked by the ailerons; the rudder cancels sideslip.
+  tracked by the ailerons; the rudder cancels sideslip. The point's bearing stays
+  inside the episode's yaw border, which a steep intercept would cross.
 * longitudinal: full flaps, a glide towards an aim point on the runway (the
   flight-path angle that reaches it from here, along the expected path), then an
   exponential flare that asymptotes to a small sink rate; pitch tracks the
@@ -143,7 +144,7 @@ class Autopilot:
 
     def _course_limits(self):
         """Courses (rad, left of +x) the L1 point may lie along: inside the episode's yaw border."""
-        yaw_range = getattr(self._env.task, "yaw_range", None)
+        yaw_range = getattr(self._env.task, "yaw_range", None)   # None before the first reset
         if yaw_range is None:
             return -math.pi, math.pi
         return yaw_range[0] + self.COURSE_MARGIN, yaw_range[1] - self.COURSE_MARGIN

@@ -170,6 +170,7 @@ class Landing(base.Task):
         self.reseed(seed)
         self._camera = None
         self.outcome = None
+        self.yaw_range = None    # (lo, hi) rad of the episode's yaw border, set at each reset
 
     # -- episode -----------------------------------------------------------------
     def initialize_episode(self, physics):
