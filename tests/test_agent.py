@@ -105,6 +105,22 @@ def test_updates_change_the_networks_and_report_finite_metrics():
     assert any(not torch.equal(a, b) for a, b in zip(before, agent.actor.parameters()))
 
 
+def test_critic_warmup_holds_the_actor_while_the_critics_and_their_targets_learn():
+    agent = DDPG(preset("fast", **dict(TINY, critic_warmup_updates=4)), SPEC, 21)   # policy_delay 2
+    snapshot = lambda modules: [p.clone() for m in modules for p in m.parameters()]
+    actors = lambda: (agent.actor, agent.actor_target)
+    actor, critic, critic_target = snapshot(actors()), snapshot([agent.critics]), snapshot([agent.critic_targets])
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        assert "actor_loss" not in agent.update(_batch(rng), demos=_batch(rng, 4))
+    assert all(torch.equal(a, b) for a, b in zip(actor, snapshot(actors())))
+    assert not any(torch.equal(a, b) for a, b in zip(critic, snapshot([agent.critics])))
+    assert not all(torch.equal(a, b) for a, b in zip(critic_target, snapshot([agent.critic_targets])))
+    agent.update(_batch(rng), demos=_batch(rng, 4))                 # update 5: not a delayed step
+    assert "actor_loss" in agent.update(_batch(rng), demos=_batch(rng, 4))   # update 6: the first
+    assert not all(torch.equal(a, b) for a, b in zip(actor, snapshot(actors())))
+
+
 def _bar_image(columns):
     """A dark image with one bright 8-pixel-wide vertical bar at each given column."""
     images = np.full((len(columns), 128, 128, 1), 30, np.uint8)

@@ -70,6 +70,9 @@ class Config:
     # after every actor step. When on, evaluations fly the average and policy files hold it, which
     # smooths the swings of the latest updates (exploration still flies the actor itself).
     actor_average_tau: float = 0.0
+    # Critic steps before the actor's first step (0 = none). A fine-tuned actor (--init_policy) meets
+    # fresh critics, whose early gradients are noise; waiting keeps them from undoing its training.
+    critic_warmup_updates: int = 0
 
 
 PRESETS = {

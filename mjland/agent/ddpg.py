@@ -143,7 +143,8 @@ class DDPG:
             return t["reward"] + t["discount"] * next_q
 
     def update(self, batch: dict, demos: dict = None) -> dict:
-        """One critic step (and, every policy_delay, one actor step and target update).
+        """One critic step (and, every policy_delay, the target update and, after the first
+        `critic_warmup_updates`, one actor step).
 
         Args:
           batch: a replay sample (see the module docstring).
@@ -166,7 +167,8 @@ class DDPG:
         metrics = dict(critic_loss=critic_loss.item(), q_mean=qs[0].mean().item(), target_mean=target.mean().item())
 
         self.updates += 1
-        if self.updates % self.config.policy_delay == 0:
+        delayed_step = self.updates % self.config.policy_delay == 0
+        if delayed_step and self.updates > self.config.critic_warmup_updates:
             action, q = self._policy_q(t, critic_input)
             if self.config.bc_weight and (demos is not None or self.config.expert_labels):
                 # TD3+BC (Fujimoto and Gu 2021): Q normalised by its mean magnitude, so the
@@ -183,10 +185,11 @@ class DDPG:
             actor_loss.backward()
             self.actor_optimizer.step()
             soft_update(self.actor_target, self.actor, self.config.tau)
-            soft_update(self.critic_targets, self.critics, self.config.tau)
             if self.actor_average is not None:
                 soft_update(self.actor_average, self.actor, self.config.actor_average_tau)
             metrics["actor_loss"] = actor_loss.item()
+        if delayed_step:
+            soft_update(self.critic_targets, self.critics, self.config.tau)
         return metrics
 
     def _bc_loss(self, predicted: torch.Tensor, demonstrated: torch.Tensor) -> torch.Tensor:
