@@ -1,6 +1,7 @@
 """The scripted autopilot lands every paper case and most random starts (the landability proof)."""
 
 import json
+import math
 import subprocess
 import sys
 
@@ -59,7 +60,6 @@ def test_unknown_policy_lists_the_valid_ones(case1_env):
 def test_autopilot_intercept_stays_inside_the_yaw_border(bounded, monkeypatch):
     """An aligned random start 7.4 m right of the centreline, heading 15 deg away from it: plain L1
     turns in past the 35 deg yaw border and ends the episode; the bounded course lands."""
-    import math
     from mjland.autopilot import Autopilot
     from mjland.tasks import RANDOM_BORDERS, Start, _environment
     if not bounded:

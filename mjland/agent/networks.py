@@ -40,24 +40,23 @@ class ConvEncoder(nn.Module):
         return self.net(x).flatten(1)
 
 
-def widen_frame_stack(encoder_weights: dict, frames: int) -> dict:
-    """An encoder's weights for a longer frame stack that compute what they computed on their own.
+def widen_frame_stack(first_conv_weight: torch.Tensor, frames: int) -> torch.Tensor:
+    """The first convolution's weight for a longer frame stack, computing what it computed before.
 
-    The first convolution's new input channels, the older frames (stacks are oldest first), start at
-    zero, so the widened encoder maps a stack to what the old one made of its newest frames;
-    training then decides how much the differences between frames are worth.
+    The new input channels, the older frames (stacks are oldest first), start at zero, so the widened
+    encoder maps a stack to what the old one made of its newest frames; training then decides how
+    much the differences between frames are worth.
 
     Args:
-      encoder_weights: a ConvEncoder's state dict (keys relative to the encoder).
+      first_conv_weight: (out channels, old frames, 5, 5), a ConvEncoder's `net.0.weight`.
       frames: the new frame-stack length, at least the old one.
     """
-    weight = encoder_weights["net.0.weight"]            # (out, old frames, 5, 5)
-    old_frames = weight.shape[1]
+    out_channels, old_frames, *kernel = first_conv_weight.shape
     if frames < old_frames:
         raise ValueError(f"cannot narrow a frame stack from {old_frames} to {frames} images")
-    widened = torch.zeros(weight.shape[0], frames, *weight.shape[2:], dtype=weight.dtype)
-    widened[:, frames - old_frames:] = weight
-    return dict(encoder_weights, **{"net.0.weight": widened})
+    widened = torch.zeros(out_channels, frames, *kernel, dtype=first_conv_weight.dtype)
+    widened[:, frames - old_frames:] = first_conv_weight
+    return widened
 
 
 def mlp(in_features: int, hidden, out_features: int) -> nn.Sequential:

@@ -455,18 +455,13 @@ def read_init_policy(path: str, config: Config) -> dict:
     theirs, mine = ({k: getattr(c, k) for k in network} for c in (policy["config"], config))
     if theirs["frame_stack"] < mine["frame_stack"]:
         theirs["frame_stack"] = mine["frame_stack"]
-        policy = dict(policy, actor=_widened_actor(policy["actor"], config.frame_stack))
+        first_conv = "encoder.net.0.weight"
+        policy = dict(policy, actor=dict(policy["actor"], **{
+            first_conv: widen_frame_stack(policy["actor"][first_conv], config.frame_stack)}))
     if theirs != mine:
         raise ValueError(f"--init_policy {path}: its actor's network differs from this agent's: "
                          f"{_differences(theirs, mine)}")
     return policy
-
-
-def _widened_actor(actor_weights: dict, frames: int) -> dict:
-    prefix = "encoder."
-    encoder = widen_frame_stack({k[len(prefix):]: v for k, v in actor_weights.items() if k.startswith(prefix)},
-                                frames)
-    return dict(actor_weights, **{prefix + k: v for k, v in encoder.items()})
 
 
 def _differences(saved: dict, current: dict) -> str:
