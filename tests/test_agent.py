@@ -438,6 +438,7 @@ def test_dagger_rounds_fly_the_actor_and_store_the_autopilots_labels(tmp_path):
                                      dagger_episodes=1, dagger_updates=3))
     trainer = train.train(_settings(steps=1), config, str(tmp_path / "run"), progress=_quiet)
     env = mjland.load("land_case1", state=True)
+    env.reset()   # the autopilot bounds its course by the episode's yaw border, set at a reset
     for replay in (trainer.demos, trainer.replay):
         pilot = Autopilot(env)   # fed the stored states in order, it gives the stored labels
         steps = len(replay)
