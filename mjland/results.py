@@ -407,26 +407,29 @@ def results_table(results: dict) -> str:
 
 
 def plot_curves(path: str) -> list:
-    """Success rate and return against env steps and wall-clock for every docs/curves file."""
+    """One row per task: success rate and return, each against env steps and wall-clock, for every
+    docs/curves file (the `paper` preset dashed); each row's legend beside it."""
     import matplotlib
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
     files = sorted(f for f in os.listdir(CURVES) if f.endswith(".csv"))
-    figure, axes = plt.subplots(2, 2, figsize=(12, 7))
-    for name in files:
-        header, rows = load_curve(os.path.join(CURVES, name))
-        label = name[:-4]   # the run directory
-        style = "--" if header["agent"] == "paper" else "-"
-        for column, x_key in enumerate(("step", "wall_s")):
-            x = [row[x_key] for row in rows]
-            axes[0, column].plot(x, [row["success_rate"] for row in rows], style, marker=".", label=label)
-            axes[1, column].plot(x, [row["return"] for row in rows], style, marker=".", label=label)
-    for column, xlabel in enumerate(("env steps", "wall-clock s (2-core CPU)")):
-        axes[0, column].set(xlabel=xlabel, ylabel="landed (noise-free evaluation)")
-        axes[1, column].set(xlabel=xlabel, ylabel="evaluation return")
-    axes[0, 0].legend(fontsize=8)
+    curves = [(name[:-4], *load_curve(os.path.join(CURVES, name))) for name in files]   # label: the run directory
+    tasks = [t for t in TASKS if any(header["task"] == t for _, header, _ in curves)]
+    panels = [(x_key, y_key) for y_key in ("success_rate", "return") for x_key in ("step", "wall_s")]
+    figure, axes = plt.subplots(len(tasks), len(panels), figsize=(20, 3.2 * len(tasks)), squeeze=False)
+    for row_axes, task in zip(axes, tasks):
+        runs = [(label, rows, header) for label, header, rows in curves if header["task"] == task]
+        colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(runs), 2)))
+        for (label, rows, header), colour in zip(runs, colours):
+            style = dict(linestyle="--" if header["agent"] == "paper" else "-", marker=".", color=colour, label=label)
+            for ax, (x_key, y_key) in zip(row_axes, panels):
+                ax.plot([r[x_key] for r in rows], [r[y_key] for r in rows], **style)
+        for ax, (x_key, y_key) in zip(row_axes, panels):
+            ax.set(xlabel="env steps" if x_key == "step" else "wall-clock s (2-core CPU)", title=task,
+                   ylabel="landed (noise-free evaluation)" if y_key == "success_rate" else "evaluation return")
+        row_axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     figure.tight_layout()
-    figure.savefig(path, dpi=80)
+    figure.savefig(path, dpi=60)
     plt.close(figure)
     return files
 
