@@ -418,9 +418,9 @@ def plot_curves(path: str) -> list:
     panels = [(x_key, y_key) for y_key in ("success_rate", "return") for x_key in ("step", "wall_s")]
     figure, axes = plt.subplots(len(tasks), len(panels), figsize=(20, 3.2 * len(tasks)), squeeze=False)
     for row_axes, task in zip(axes, tasks):
-        runs = [(label, rows, header) for label, header, rows in curves if header["task"] == task]
-        colours = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(runs), 2)))
-        for (label, rows, header), colour in zip(runs, colours):
+        runs = [curve for curve in curves if curve[1]["task"] == task]
+        colours = plt.get_cmap("tab20")(np.linspace(0, 1, len(runs)))   # more runs than a default cycle
+        for (label, header, rows), colour in zip(runs, colours):
             style = dict(linestyle="--" if header["agent"] == "paper" else "-", marker=".", color=colour, label=label)
             for ax, (x_key, y_key) in zip(row_axes, panels):
                 ax.plot([r[x_key] for r in rows], [r[y_key] for r in rows], **style)
