@@ -141,6 +141,30 @@ class ImageReplay:
         """Number of valid (sampleable) transitions."""
         return int(np.count_nonzero(self._valid))
 
+    # -- reading by slot ------------------------------------------------------------------------
+
+    def valid_slots(self) -> np.ndarray:
+        """Slot indices of the valid transitions, ascending."""
+        return np.flatnonzero(self._valid)
+
+    def images(self, slots, frame_stack=1) -> np.ndarray:
+        """The observations (N, H, W, k*C) at slot indices, stacked as sample() stacks them."""
+        return self._stacked(np.asarray(slots), frame_stack)
+
+    def states(self) -> np.ndarray:
+        """The privileged state of every slot (capacity, state_dim), a read-only view."""
+        return self._read_only(self._state)
+
+    def labels(self) -> np.ndarray:
+        """The expert label of every slot's transition (capacity, label_dim), a read-only view."""
+        return self._read_only(self._label)
+
+    @staticmethod
+    def _read_only(array):
+        view = array.view()
+        view.flags.writeable = False
+        return view
+
     # -- writing --------------------------------------------------------------------------------
 
     def add_first(self, image, state=None):

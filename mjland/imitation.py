@@ -1,0 +1,165 @@
+"""The imitation gap: how much of the autopilot's commands an observation can explain.
+
+DAgger trains the image-only actor towards the autopilot's command (its label) at every state the actor
+visits. Part of a label may follow from what the camera cannot show: one frame shows where the
+aircraft is and how it is oriented, not how fast it moves. This tool measures that on a `dagger` run's
+replay, which holds each frame's label and privileged flight state (mjland.tasks.STATE_LAYOUT):
+
+* for subsets of the flight state, a small MLP is fitted from the subset to the labels; its held-out
+  explained variance bounds what an observation carrying only that subset can imitate (position and
+  attitude: what one frame shows);
+* a trained actor's (`--policy`) explained variance on the same held-out frames.
+
+    python -m mjland.imitation --replay runs/land_random-dagger-bc40-sigma03-seed7/replay-170514.npz \\
+        --policy policies/land_random.pt
+
+Commands are compared in normalised units (each scaled to [-1, 1] by the action spec's range, as the
+cloning loss does). The held-out transitions are the replay's first HELD_OUT_FRACTION of ring slots:
+contiguous, so they are mostly whole episodes the fits never saw.
+"""
+
+import numpy as np
+import torch
+from absl import app, flags
+from torch.nn import functional as F
+
+from mjland.agent.networks import mlp
+from mjland.agent.policy import load_actor
+from mjland.agent.replay import ImageReplay
+from mjland.sim.physics import LandingPhysics
+from mjland.tasks import STATE_LAYOUT
+
+COMMANDS = ("left_aileron", "right_aileron", "elevator", "rudder", "flaps", "throttle")
+HELD_OUT_FRACTION = 0.1
+# What each row's MLP reads, by STATE_LAYOUT field.
+STATE_SUBSETS = {
+    "position + attitude (one frame)": ("position", "attitude"),
+    "+ velocity": ("position", "attitude", "velocity"),
+    "+ body rates": ("position", "attitude", "body_rates"),
+    "full state": tuple(name for name, _ in STATE_LAYOUT),
+}
+FIT_HIDDEN, FIT_BATCH, FIT_LR = (256, 256), 256, 1e-3
+
+
+def action_bounds():
+    """(minimum, maximum) of the six commands: the scene's actuator ranges, as in every task's action spec."""
+    ranges = LandingPhysics.from_scene().model.actuator_ctrlrange
+    return ranges[:, 0].copy(), ranges[:, 1].copy()
+
+
+def state_columns(fields) -> list:
+    """Column indices of the named STATE_LAYOUT fields, in layout order."""
+    unknown = set(fields) - {name for name, _ in STATE_LAYOUT}
+    if unknown:
+        raise ValueError(f"not STATE_LAYOUT fields: {sorted(unknown)}")
+    columns, start = [], 0
+    for name, width in STATE_LAYOUT:
+        if name in fields:
+            columns += range(start, start + width)
+        start += width
+    return columns
+
+
+def normalise(commands, minimum, maximum) -> np.ndarray:
+    """Commands (N, 6) in the action spec's units -> each scaled to [-1, 1] over its range."""
+    minimum, maximum = np.asarray(minimum, np.float64), np.asarray(maximum, np.float64)
+    return (np.asarray(commands, np.float64) - (maximum + minimum) / 2) / ((maximum - minimum) / 2)
+
+
+def explained_variance(predicted, target) -> np.ndarray:
+    """Per column, 1 - mean squared error / variance of the target; NaN where the target is constant."""
+    predicted, target = np.asarray(predicted, np.float64), np.asarray(target, np.float64)
+    variance = target.var(axis=0)
+    error = ((predicted - target) ** 2).mean(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(variance > 1e-12, 1.0 - error / variance, np.nan)
+
+
+def fit_state_model(inputs, targets, updates: int, seed: int = 0):
+    """Fits an MLP from inputs (N, k) to targets (N, 6) by mean squared error; returns predict(inputs).
+
+    Inputs are standardised with the training set's mean and spread.
+    """
+    generator = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)
+    mean, spread = inputs.mean(axis=0), inputs.std(axis=0) + 1e-6
+    x = torch.as_tensor((inputs - mean) / spread, dtype=torch.float32)
+    y = torch.as_tensor(targets, dtype=torch.float32)
+    net = mlp(x.shape[1], FIT_HIDDEN, y.shape[1])
+    optimiser = torch.optim.Adam(net.parameters(), lr=FIT_LR)
+    for _ in range(updates):
+        batch = torch.randint(0, len(x), (FIT_BATCH,), generator=generator)
+        loss = F.mse_loss(net(x[batch]), y[batch])
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+
+    def predict(new_inputs):
+        with torch.no_grad():
+            return net(torch.as_tensor((new_inputs - mean) / spread, dtype=torch.float32)).numpy()
+    return predict
+
+
+def split(replay: ImageReplay):
+    """(training, held-out) slot indices of the replay's labelled transitions."""
+    if not replay.label_dim or not replay.state_dim:
+        raise ValueError("the replay holds no expert labels or no flight state: it must come from a run "
+                         "with expert_labels (the `dagger` preset) and a state critic")
+    slots = replay.valid_slots()
+    held = slots < int(HELD_OUT_FRACTION * replay.capacity)
+    if held.all() or not held.any():
+        raise ValueError(f"the replay's {len(slots)} labelled transitions do not fill both the held-out "
+                         f"first {HELD_OUT_FRACTION:.0%} of its {replay.capacity} slots and the rest")
+    return slots[~held], slots[held]
+
+
+def actor_predictions(policy_path: str, replay: ImageReplay, slots, minimum, maximum,
+                      batch: int = 512) -> np.ndarray:
+    """The noise-free commands (N, 6) of a policy.pt's actor for the frames at `slots`."""
+    actor, policy = load_actor(policy_path, minimum, maximum)
+    stack = policy["config"].frame_stack
+    with torch.no_grad():
+        return np.concatenate([actor(torch.as_tensor(replay.images(slots[i:i + batch], stack))).numpy()
+                               for i in range(0, len(slots), batch)])
+
+
+def imitation_gap(replay: ImageReplay, policies=(), updates: int = 6000) -> dict:
+    """{row name: explained variance per command} for each state subset and each policy path."""
+    minimum, maximum = action_bounds()
+    train, held = split(replay)
+    states, labels = replay.states(), normalise(replay.labels(), minimum, maximum)
+    rows = {}
+    for name, fields in STATE_SUBSETS.items():
+        columns = state_columns(fields)
+        predict = fit_state_model(states[train][:, columns], labels[train], updates)
+        rows[name] = explained_variance(predict(states[held][:, columns]), labels[held])
+    for path in policies:
+        predicted = normalise(actor_predictions(path, replay, held, minimum, maximum), minimum, maximum)
+        rows[f"actor {path}"] = explained_variance(predicted, labels[held])
+    return rows
+
+
+def table(rows: dict) -> str:
+    """Markdown: one row per model, one column per command (explained variance, %)."""
+    lines = ["| explains the labels' variance (held out) | " + " | ".join(COMMANDS) + " |",
+             "|---|" + "---|" * len(COMMANDS)]
+    for name, explained in rows.items():
+        cells = ["-" if np.isnan(e) else f"{100 * e:.0f}%" for e in explained]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv):
+    del argv
+    options = flags.FLAGS
+    replay = ImageReplay.load(options.replay)
+    print(table(imitation_gap(replay, options.policy or (), options.updates)))
+
+
+if __name__ == "__main__":
+    flags.DEFINE_string("replay", None, "A `dagger` run's replay file (runs/<run>/replay-<step>.npz).",
+                        required=True)
+    flags.DEFINE_multi_string("policy", None, "A policy.pt whose actor is scored on the held-out frames "
+                              "(repeat for several).")
+    flags.DEFINE_integer("updates", 6000, "Training steps of each state MLP.", lower_bound=1)
+    app.run(main)

@@ -1,0 +1,104 @@
+"""The imitation-gap tool: state subsets explain exactly the labels that depend on them, and an actor's
+score reads its frames and labels slot by slot."""
+
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from mjland import imitation
+from mjland.agent.policy import load_actor
+from mjland.agent.replay import ImageReplay
+from mjland.tasks import STATE_SIZE
+
+POLICY = pathlib.Path(__file__).resolve().parents[1] / "policies" / "land_case1.pt"
+POSITION_ONLY, VELOCITY_ONLY = "position + attitude (one frame)", "+ velocity"
+
+
+def test_state_columns_follow_the_layout():
+    assert imitation.state_columns(("position", "attitude")) == [0, 1, 2, 6, 7, 8]
+    assert imitation.state_columns(("attitude", "position")) == [0, 1, 2, 6, 7, 8]
+    assert imitation.state_columns(imitation.STATE_SUBSETS["full state"]) == list(range(STATE_SIZE))
+    with pytest.raises(ValueError, match="airspeed"):
+        imitation.state_columns(("position", "airspeed"))
+
+
+def test_explained_variance_by_hand():
+    target = np.array([[0.0, 1.0, 3.0], [2.0, 1.0, 5.0]])
+    predicted = np.array([[1.0, 1.0, 3.5], [1.0, 0.0, 4.5]])
+    # Column 0: variance 1, error 1 -> 0. Column 1 is constant -> NaN. Column 2: variance 1, error 0.25.
+    explained = imitation.explained_variance(predicted, target)
+    assert explained[0] == pytest.approx(0.0)
+    assert np.isnan(explained[1])
+    assert explained[2] == pytest.approx(0.75)
+
+
+def test_normalise_maps_each_range_to_plus_minus_one():
+    minimum, maximum = np.array([-0.35, 0.0]), np.array([0.35, 1.0])
+    np.testing.assert_allclose(imitation.normalise([[-0.35, 0.0], [0.35, 1.0], [0.0, 0.5]], minimum, maximum),
+                               [[-1, -1], [1, 1], [0, 0]])
+
+
+def _replay(label_of, capacity=3000, episode=60, image_shape=(8, 8, 1), seed=0):
+    """A replay of random frames and flight states whose labels are label_of(state, image)."""
+    rng = np.random.default_rng(seed)
+    replay = ImageReplay(capacity, image_shape, state_dim=STATE_SIZE, label_dim=6)
+
+    def draw_image():
+        return rng.integers(0, 256, image_shape, dtype=np.uint8)
+    image, state = draw_image(), rng.normal(size=STATE_SIZE).astype(np.float32)
+    replay.add_first(image, state)
+    for step in range(capacity - 1):
+        label = label_of(state, image)
+        image, state = draw_image(), rng.normal(size=STATE_SIZE).astype(np.float32)
+        end = (step + 1) % episode == 0
+        replay.add(np.zeros(6), 1.0, 0.0 if end else 1.0, image, state, label)
+        if end and step < capacity - 2:
+            image, state = draw_image(), rng.normal(size=STATE_SIZE).astype(np.float32)
+            replay.add_first(image, state)
+    return replay
+
+
+def test_a_velocity_dependent_command_is_explained_only_with_velocity():
+    def label_of(state, image):
+        vy, z = state[4], state[2]
+        aileron, elevator = 0.3 * np.tanh(vy), 0.3 * np.tanh(z)
+        return [aileron, -aileron, elevator, 0.0, 0.35, 0.5]
+    rows = imitation.imitation_gap(_replay(label_of), updates=1500)
+    aileron, elevator = imitation.COMMANDS.index("left_aileron"), imitation.COMMANDS.index("elevator")
+    assert rows[POSITION_ONLY][aileron] < 0.1          # velocity is not in the subset
+    assert rows[POSITION_ONLY][elevator] > 0.9         # height is
+    assert rows[VELOCITY_ONLY][aileron] > 0.9
+    assert rows[VELOCITY_ONLY][elevator] > 0.9
+    assert np.isnan(rows["full state"][imitation.COMMANDS.index("flaps")])   # a constant command
+
+
+def test_an_actor_scores_its_own_commands_as_fully_explained():
+    minimum, maximum = imitation.action_bounds()
+    actor, _ = load_actor(str(POLICY), minimum, maximum)
+
+    def own_command(state, image):
+        with torch.no_grad():
+            return actor(torch.as_tensor(image[None]))[0].numpy()
+    replay = _replay(own_command, capacity=2000, image_shape=(128, 128, 1))
+    rows = imitation.imitation_gap(replay, policies=[str(POLICY)], updates=1)
+    explained = rows[f"actor {POLICY}"]
+    varying = ~np.isnan(explained)
+    assert varying.sum() >= 4
+    assert np.all(explained[varying] > 0.999)
+
+
+def test_a_replay_without_labels_is_refused_by_name():
+    replay = ImageReplay(100, (8, 8, 1), state_dim=STATE_SIZE)
+    with pytest.raises(ValueError, match="expert labels"):
+        imitation.imitation_gap(replay)
+
+
+def test_a_replay_too_short_to_hold_out_is_refused():
+    short = ImageReplay(3000, (8, 8, 1), state_dim=STATE_SIZE, label_dim=6)
+    short.add_first(np.zeros((8, 8, 1), np.uint8), np.zeros(STATE_SIZE))
+    for _ in range(50):   # every transition lies in the held-out first tenth of the slots
+        short.add(np.zeros(6), 1.0, 1.0, np.zeros((8, 8, 1), np.uint8), np.zeros(STATE_SIZE), np.zeros(6))
+    with pytest.raises(ValueError, match="held-out"):
+        imitation.imitation_gap(short)
