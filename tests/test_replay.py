@@ -332,3 +332,22 @@ def test_frame_stacks_stay_in_their_episode_and_match_acting(capacity):
             if first == 0:   # the whole episode is kept: the stack it was acted on
                 np.testing.assert_array_equal(stack, stacks[(episode, step)])
     assert capacity == 60 or first_kept[0] > 0
+
+
+def test_reading_by_slot_gives_what_sample_gives():
+    """valid_slots, images, states and labels read the transitions sample() draws from, slot by slot,
+    and the arrays they return cannot write into the buffer."""
+    buffer = ImageReplay(30, image_shape=SHAPE, action_dim=1, state_dim=2, label_dim=1)
+    for episode, length in enumerate([5, 8]):
+        buffer.add_first(_frame(episode, 0), [episode, 0])
+        for step in range(1, length + 1):
+            buffer.add([0.0], 0.0, 1.0, _frame(episode, step), [episode, step], label=[10 * episode + step])
+    slots = buffer.valid_slots()
+    assert len(slots) == len(buffer) == 13
+    np.testing.assert_array_equal(buffer.labels()[slots, 0], [1, 2, 3, 4, 5, 11, 12, 13, 14, 15, 16, 17, 18])
+    np.testing.assert_array_equal(buffer.states()[slots], [[e, s] for e, n in ((0, 5), (1, 8)) for s in range(n)])
+    episodes, steps = _tags(np.moveaxis(buffer.images(slots[[1, 5]], frame_stack=3), -1, 1).reshape(-1, *SHAPE))
+    assert list(episodes) == [0, 0, 0, 1, 1, 1] and list(steps) == [0, 0, 1, 0, 0, 0]
+    for view in (buffer.states(), buffer.labels()):
+        with pytest.raises(ValueError):
+            view[0] = 0.0
