@@ -22,7 +22,7 @@ GENERALIST_STARTS, GENERALIST_LANDED = 8, 8
 # When shipped, each case policy landed this many of the first 8 starts of the report's seed perturbed
 # around its case.
 PERTURBED_STARTS = 8
-PERTURBED_LANDED = dict(land_case1=8, land_case2=8, land_case3=7)
+PERTURBED_LANDED = dict(land_case1=8, land_case2=8, land_case3=8)
 
 
 def test_there_are_shipped_policies():
