@@ -15,7 +15,8 @@ replay, which holds each frame's label and privileged flight state (mjland.tasks
 
 Commands are compared in normalised units (each scaled to [-1, 1] by the action spec's range, as the
 cloning loss does). The held-out transitions are the replay's first HELD_OUT_FRACTION of ring slots:
-contiguous, so they are mostly whole episodes the fits never saw.
+contiguous, so they are mostly whole episodes the fits never saw. An actor trained on this replay may
+have trained on them too: score actors saved before those slots were last written, or from other runs.
 """
 
 import numpy as np
