@@ -10,7 +10,7 @@ replay, which holds each frame's label and privileged flight state (mjland.tasks
   attitude: what one frame shows);
 * a trained actor's (`--policy`) explained variance on the same held-out frames.
 
-    python -m mjland.imitation --replay runs/land_random-dagger-bc40-sigma03-seed7/replay-170514.npz \\
+    python -m mjland.imitation --replay runs/land_random-dagger-bc40-sigma03-seed7/replay-334459.npz \\
         --policy policies/land_random.pt
 
 Commands are compared in normalised units (each scaled to [-1, 1] by the action spec's range, as the
@@ -27,10 +27,10 @@ from torch.nn import functional as F
 from mjland.agent.networks import mlp
 from mjland.agent.policy import load_actor
 from mjland.agent.replay import ImageReplay
-from mjland.sim.physics import LandingPhysics
+from mjland.sim.physics import SURFACES, LandingPhysics
 from mjland.tasks import STATE_LAYOUT
 
-COMMANDS = ("left_aileron", "right_aileron", "elevator", "rudder", "flaps", "throttle")
+COMMANDS = SURFACES + ("throttle",)   # the action's order (the scene's actuators)
 HELD_OUT_FRACTION = 0.1
 # What each row's MLP reads, by STATE_LAYOUT field.
 STATE_SUBSETS = {
