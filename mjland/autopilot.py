@@ -12,6 +12,12 @@ State feedback on the privileged flight state (mjland.tasks.STATE_LAYOUT):
   exponential flare that asymptotes to a small sink rate; pitch tracks the
   flight-path command with the elevator, the throttle holds the approach speed
   on the glide and idles in the flare.
+* gusts: in turbulence (its intensity known, as from a gust report) the approach
+  speed on final rises by the low-altitude RMS of the horizontal gusts (half the
+  gust factor, peak gusts taken as 2 sigma), and the throttle keeps holding that
+  speed through the flare instead of idling (until it floats past the last aim
+  point), so a gust that cuts the airspeed in the float does not drop the
+  aircraft. Without turbulence nothing changes.
 
     python -m mjland.autopilot --task land_case1      # one episode, prints the outcome as JSON
     python -m mjland.autopilot --task land_random --episodes 50 --seed 0   # plus a summary line
@@ -45,7 +51,7 @@ class Autopilot:
     GLIDE_LIMITS_DEG = (-14.0, -2.0)
     FLARE_TAU = 0.8              # s, time constant of the exponential flare
     FLARE_FINAL_SINK = 0.35      # m/s, sink rate the flare asymptotes to
-    FLARE_IDLE_HEIGHT = 1.0      # m, throttle stays idle below this height
+    FLARE_IDLE_HEIGHT = 1.0      # m, in still air the throttle idles below this height
     BELLY_HEIGHT = 0.115         # m, centre-of-mass height when resting on the belly
     L1 = 16.0                    # m, L1 guidance distance near the centreline
     COURSE_MARGIN = math.radians(10)     # the L1 course stays this far inside the task's yaw border
@@ -58,11 +64,15 @@ class Autopilot:
     K_GAMMA, K_PITCH, K_PITCH_RATE, K_PITCH_INTEGRAL = 0.5, 1.4, 0.12, 0.6
     K_SPEED = 0.12
     K_SIDESLIP = 1.0
+    FINAL_HEADING = math.radians(15)   # on final (gust speed added): track this close to the runway's
+    FINAL_OFFSET = 5.0                 # ... and this close (m) to the centreline
 
     def __init__(self, env):
         self._env = env
         borders = getattr(env.task, "borders", None)
         self._bank_limit = min(self.BANK_LIMIT, borders.roll - self.BANK_MARGIN) if borders else self.BANK_LIMIT
+        w20 = getattr(env.task, "turbulence_w20", 0.0)
+        self._gust_speed = turbulence.dryden_parameters(0.0, w20)[0] if w20 else 0.0   # sigma_u near the ground
         # Touch down well before the far x border (the flare floats ~10 m past the aim point).
         self._aim_x_limit = borders.x[1] - self.AIM_BORDER_MARGIN if borders else math.inf
         self._trim = aero.level_trim(self.APPROACH_SPEED, flaps=self.FLAPS)
@@ -134,12 +144,15 @@ class Autopilot:
         elevator = _clip(self._trim["elevator"] - self.K_PITCH * pitch_error
                          - self.K_PITCH_INTEGRAL * self._pitch_integral + self.K_PITCH_RATE * pitch_rate_up,
                          -0.35, 0.35)
-        if flaring:
+        on_final = heading_change < self.FINAL_HEADING and abs(y) < self.FINAL_OFFSET
+        target_speed = self.APPROACH_SPEED + (self._gust_speed if on_final else 0.0)
+        # In turbulence the flare keeps power, until it floats past the last aim point.
+        if flaring and (not self._gust_speed or x > self._aim_x_limit):
             throttle = 0.0
         else:
             weight = 2.65 * GRAVITY
             thrust = self._trim["throttle"] * aero.MAX_THRUST + weight * math.sin(gamma_cmd)
-            throttle = _clip(thrust / aero.MAX_THRUST + self.K_SPEED * (self.APPROACH_SPEED - airspeed), 0.0, 1.0)
+            throttle = _clip(thrust / aero.MAX_THRUST + self.K_SPEED * (target_speed - airspeed), 0.0, 1.0)
         return np.array([aileron, -aileron, elevator, rudder, self.FLAPS, throttle])
 
     def _course_limits(self):

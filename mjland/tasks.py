@@ -172,6 +172,11 @@ class Landing(base.Task):
         self.outcome = None
         self.yaw_range = None    # (lo, hi) rad of the episode's yaw border, set at each reset
 
+    @property
+    def turbulence_w20(self) -> float:
+        """W20 (m/s) of the episode's Dryden turbulence, 0 without it: what a gust report tells a pilot."""
+        return self._turbulence.w20 if self._turbulence else 0.0
+
     # -- episode -----------------------------------------------------------------
     def initialize_episode(self, physics):
         start = self._start(self._start_rng) if callable(self._start) else self._start

@@ -121,3 +121,10 @@ def test_numeric_w20_matches_the_named_level_and_bad_values_are_refused():
     for bad in (-1.0, float("nan"), "gusty", True):
         with pytest.raises(ValueError, match="light"):
             turbulence.DrydenTurbulence(bad, np.random.default_rng(0))
+
+
+def test_task_reports_its_w20():
+    import mjland
+    assert mjland.load("land_case1").task.turbulence_w20 == 0.0
+    assert mjland.load("land_case1", turbulence=8.0).task.turbulence_w20 == 8.0
+    assert mjland.load("land_case1", turbulence="moderate").task.turbulence_w20 == turbulence.LEVELS["moderate"]
