@@ -16,9 +16,9 @@ from mjland.tasks import PERTURBATION
 POLICIES = sorted((pathlib.Path(__file__).resolve().parents[1] / "policies").glob("*.pt"))
 CASE_POLICIES = [p for p in POLICIES if load_policy_file(str(p))["task"] != "land_random"]
 GENERALIST = POLICIES[0].parent / "land_random.pt"
-# When shipped, the generalist landed 7 of the first 8 starts of the report's seed (docs/results.json
+# When shipped, the generalist landed all 8 of the first 8 starts of the report's seed (docs/results.json
 # has the rate over 100). Fewer here means the simulator or the loader changed what it does.
-GENERALIST_STARTS, GENERALIST_LANDED = 8, 7
+GENERALIST_STARTS, GENERALIST_LANDED = 8, 8
 # When shipped, each case policy landed this many of the first 8 starts of the report's seed perturbed
 # around its case.
 PERTURBED_STARTS = 8
