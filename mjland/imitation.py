@@ -10,7 +10,7 @@ replay, which holds each frame's label and privileged flight state (mjland.tasks
   attitude: what one frame shows);
 * a trained actor's (`--policy`) explained variance on the same held-out frames.
 
-    python -m mjland.imitation --replay runs/land_random-dagger-bc40-sigma03-seed7/replay-334459.npz \\
+    python -m mjland.imitation --replay runs/land_random-dagger-bc40-sigma03-seed7/replay-456125.npz \\
         --policy policies/land_random.pt
 
 Commands are compared in normalised units (each scaled to [-1, 1] by the action spec's range, as the
