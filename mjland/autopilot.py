@@ -71,8 +71,8 @@ class Autopilot:
         self._env = env
         borders = getattr(env.task, "borders", None)
         self._bank_limit = min(self.BANK_LIMIT, borders.roll - self.BANK_MARGIN) if borders else self.BANK_LIMIT
-        w20 = getattr(env.task, "turbulence_w20", 0.0)
-        self._gust_speed = turbulence.dryden_parameters(0.0, w20)[0] if w20 else 0.0   # sigma_u near the ground
+        # sigma_u near the ground (0 without turbulence: the intensities scale with W20).
+        self._gust_speed = turbulence.dryden_parameters(0.0, getattr(env.task, "turbulence_w20", 0.0))[0]
         # Touch down well before the far x border (the flare floats ~10 m past the aim point).
         self._aim_x_limit = borders.x[1] - self.AIM_BORDER_MARGIN if borders else math.inf
         self._trim = aero.level_trim(self.APPROACH_SPEED, flaps=self.FLAPS)
