@@ -17,10 +17,12 @@ State feedback on the privileged flight state (mjland.tasks.STATE_LAYOUT):
   gust factor, peak gusts taken as 2 sigma), and the throttle keeps holding that
   speed through the flare instead of idling (until it floats past the last aim
   point), so a gust that cuts the airspeed in the float does not drop the
-  aircraft. Without turbulence nothing changes.
+  aircraft. Without turbulence nothing changes. `assumed_w20` instead flies one gust
+  margin in every episode, calm or not (a teacher whose law the camera need not tell apart).
 
     python -m mjland.autopilot --task land_case1      # one episode, prints the outcome as JSON
     python -m mjland.autopilot --task land_random --episodes 50 --seed 0   # plus a summary line
+    python -m mjland.autopilot --task land_random --episodes 50 --assumed_turbulence light   # margin in calm air
 """
 
 import json
@@ -67,12 +69,18 @@ class Autopilot:
     FINAL_HEADING = math.radians(15)   # on final (gust speed added): track this close to the runway's
     FINAL_OFFSET = 5.0                 # ... and this close (m) to the centreline
 
-    def __init__(self, env):
+    def __init__(self, env, assumed_w20=None):
+        """Args:
+          env: a landing environment (its task's borders, yaw range and W20 are read).
+          assumed_w20: W20 (m/s) whose gust margin the approach flies in every episode; None:
+            each episode's own (`Landing.turbulence_w20`, as from a gust report).
+        """
+        if assumed_w20 is not None:
+            assumed_w20 = turbulence.wind_at_20_ft(assumed_w20)
         self._env = env
+        self._assumed_w20 = assumed_w20
         borders = getattr(env.task, "borders", None)
         self._bank_limit = min(self.BANK_LIMIT, borders.roll - self.BANK_MARGIN) if borders else self.BANK_LIMIT
-        # sigma_u near the ground (0 without turbulence: the intensities scale with W20).
-        self._gust_speed = turbulence.dryden_parameters(0.0, getattr(env.task, "turbulence_w20", 0.0))[0]
         # Touch down well before the far x border (the flare floats ~10 m past the aim point).
         self._aim_x_limit = borders.x[1] - self.AIM_BORDER_MARGIN if borders else math.inf
         self._trim = aero.level_trim(self.APPROACH_SPEED, flaps=self.FLAPS)
@@ -81,6 +89,16 @@ class Autopilot:
 
     def reset(self):
         self._pitch_integral = 0.0
+        w20 = self._assumed_w20
+        if w20 is None:
+            w20 = getattr(self._env.task, "turbulence_w20", 0.0)   # drawn per episode: read at each start
+        # sigma_u near the ground (0 without turbulence: the intensities scale with W20).
+        self._gust_speed = turbulence.dryden_parameters(0.0, w20)[0]
+
+    @property
+    def gust_speed(self) -> float:
+        """m/s the approach speed on final rises by in this episode (sigma_u near the ground)."""
+        return self._gust_speed
 
     def __call__(self, timestep):
         if timestep.first():
@@ -192,7 +210,7 @@ def main(argv):
     from mjland.evaluate import fly, summarise
     options = flags.FLAGS
     env = mjland.load(options.task, seed=options.seed, turbulence=turbulence.parse_level(options.turbulence))
-    policy = Autopilot(env)
+    policy = Autopilot(env, assumed_w20=turbulence.parse_level(options.assumed_turbulence))
     outcomes, returns = [], []
     for _ in range(options.episodes):
         outcome, total = fly(env, policy)
@@ -202,6 +220,7 @@ def main(argv):
     if options.episodes > 1:
         summary = summarise(outcomes, returns)
         print(json.dumps(dict(task=options.task, seed=options.seed, turbulence=options.turbulence,
+                              assumed_turbulence=options.assumed_turbulence,
                               episodes=len(outcomes), landed=sum(o["landed"] for o in outcomes),
                               success_rate=summary["success_rate"],
                               paper_criterion_rate=summary["paper_criterion_rate"])))
@@ -211,6 +230,8 @@ if __name__ == "__main__":
     # Flags live here: `python -m` runs this file beside the copy that `import mjland` loads.
     flags.DEFINE_string("task", "land_case1", "Task name.")
     flags.DEFINE_integer("seed", 0, "Seed of the start draws and turbulence.")
-    flags.DEFINE_string("turbulence", None, "light, moderate or severe.")
+    flags.DEFINE_string("turbulence", None, "light, moderate, severe or W20 in m/s.")
+    flags.DEFINE_string("assumed_turbulence", None, "Fly the gust margin of this level (or W20 in m/s) in every "
+                        "episode; default: the episode's own turbulence.")
     flags.DEFINE_integer("episodes", 1, "Episodes to fly; more than one also prints a summary line.", lower_bound=1)
     app.run(main)

@@ -122,6 +122,10 @@ def train_commands(flags_json: dict, run_name: str) -> list:
             parts.append(f"--{field.name} {option_text(value)}")
     if settings.get("turbulence"):
         parts.append(f"--turbulence {settings['turbulence']}")
+    if settings["turbulence_fraction"] != 1.0:
+        parts.append(f"--turbulence_fraction {settings['turbulence_fraction']:g}")
+    if settings.get("teacher_turbulence"):
+        parts.append(f"--teacher_turbulence {settings['teacher_turbulence']}")
     if settings.get("perturb"):
         parts.append("--perturb")
     if settings.get("init_policy"):

@@ -135,7 +135,7 @@ class Landing(base.Task):
 
     def __init__(self, start, borders, wind=None, turbulence_level=None, state=False,
                  image_pipeline="direct", seed=None, time_limit=TIME_LIMIT, control_timestep=CONTROL_TIMESTEP,
-                 perturbation=None):
+                 perturbation=None, turbulence_fraction=1.0):
         """Args:
           start: a `Start`, or a callable rng -> `Start` drawn at every reset.
           perturbation: a `Perturbation` applied to every start (from the start stream), or None.
@@ -143,6 +143,8 @@ class Landing(base.Task):
           wind: steady wind, world frame (velocity of the air), m/s; default none.
           turbulence_level: None, one of `turbulence.LEVELS` (Dryden, MIL-F-8785C
             light/moderate/severe), or the wind speed at 20 ft W20 in m/s.
+          turbulence_fraction: the share of episodes flown in that turbulence, each episode drawn
+            from the turbulence stream (the others are calm), for training across both; default all.
           state: also observe the privileged `state` vector.
           image_pipeline: 'direct' (render 128x128) or 'paper' (640x480 -> 128x128).
           seed: seeds the start draws and the turbulence (separate streams).
@@ -167,6 +169,13 @@ class Landing(base.Task):
         self._control_timestep = control_timestep
         self._turbulence = (None if turbulence_level is None else
                             turbulence.DrydenTurbulence(turbulence_level, np.random.default_rng()))
+        if isinstance(turbulence_fraction, bool) or not isinstance(turbulence_fraction, (int, float)) \
+                or not 0.0 <= turbulence_fraction <= 1.0:
+            raise ValueError(f"turbulence_fraction must be a number in [0, 1], got {turbulence_fraction!r}")
+        if turbulence_fraction < 1.0 and self._turbulence is None:
+            raise ValueError("turbulence_fraction < 1 needs a turbulence level (the share of episodes flown in it)")
+        self._turbulence_fraction = float(turbulence_fraction)
+        self._gusty = self._turbulence is not None   # this episode flies in the turbulence
         self.reseed(seed)
         self._camera = None
         self.outcome = None
@@ -175,7 +184,7 @@ class Landing(base.Task):
     @property
     def turbulence_w20(self) -> float:
         """W20 (m/s) of the episode's Dryden turbulence, 0 without it: what a gust report tells a pilot."""
-        return self._turbulence.w20 if self._turbulence else 0.0
+        return self._turbulence.w20 if self._gusty else 0.0
 
     # -- episode -----------------------------------------------------------------
     def initialize_episode(self, physics):
@@ -199,6 +208,9 @@ class Landing(base.Task):
         physics.wind = tuple(self._wind)
         if self._turbulence:
             self._turbulence.reset()
+            # A fraction of 1 draws nothing: the gusts are those of a run without the option.
+            self._gusty = (self._turbulence_fraction == 1.0
+                           or self._turbulence.rng.random() < self._turbulence_fraction)
         lo, hi = sorted((start.heading, 0.0))
         self.yaw_range = (lo - self.borders.yaw_margin, hi + self.borders.yaw_margin)
         self._ended_by = None
@@ -216,7 +228,7 @@ class Landing(base.Task):
         physics.set_control(action)   # MuJoCo clamps to each actuator's ctrlrange
 
     def _gust(self, physics):
-        if self._turbulence is None:
+        if not self._gusty:
             return np.zeros(3)
         u, v, w = self._turbulence.step(physics.airspeed(), physics.height(), self._control_timestep)
         yaw = physics.orientation()[2]
@@ -324,11 +336,13 @@ def flight_state_vector(physics) -> np.ndarray:
 
 
 def _environment(start, borders, control_timestep=CONTROL_TIMESTEP, time_limit=TIME_LIMIT, wind=None,
-                 turbulence=None, state=False, image_pipeline="direct", seed=None, perturbation=None):
+                 turbulence=None, state=False, image_pipeline="direct", seed=None, perturbation=None,
+                 turbulence_fraction=1.0):
     physics = LandingPhysics.from_scene()
     task = Landing(start, borders, wind=wind, turbulence_level=turbulence, state=state,
                    image_pipeline=image_pipeline, seed=seed, time_limit=time_limit,
-                   control_timestep=control_timestep, perturbation=perturbation)
+                   control_timestep=control_timestep, perturbation=perturbation,
+                   turbulence_fraction=turbulence_fraction)
     return control.Environment(physics, task, time_limit=time_limit, control_timestep=control_timestep)
 
 
@@ -337,8 +351,8 @@ def land_case1(**options):
     """Case 1: aligned with the centreline, (-25, 0, 12) m, 10 m/s along +x.
 
     Args:
-      **options: control_timestep, time_limit, wind, turbulence, state,
-        image_pipeline, seed, perturbation (see `Landing`).
+      **options: control_timestep, time_limit, wind, turbulence, turbulence_fraction,
+        state, image_pipeline, seed, perturbation (see `Landing`).
     """
     return _environment(CASE1, ALIGNED_BORDERS, **options)
 

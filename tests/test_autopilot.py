@@ -72,19 +72,16 @@ def test_autopilot_intercept_stays_inside_the_yaw_border(bounded, monkeypatch):
         assert outcome["terminated_by"] == "attitude_border"
 
 
-def test_gust_adjusted_approach_lands_more_in_light_turbulence(monkeypatch):
+def test_gust_adjusted_approach_lands_more_in_light_turbulence():
     """Told the turbulence (W20), the autopilot flies final faster and keeps power in the flare; on the
     same seeded starts and gust streams that lands more than its still-air law, which ignores the report."""
+    from mjland.autopilot import Autopilot
     from mjland.sim import turbulence
-    from mjland.tasks import Landing
 
-    def landed(w20_reported):
-        env = mjland.load("land_random", seed=0, turbulence="light")
+    def landed(assumed_w20):
+        env = mjland.load("land_random", seed=0, state=True, turbulence="light")
         assert env.task.turbulence_w20 == pytest.approx(turbulence.LEVELS["light"])
-        with monkeypatch.context() as patch:
-            if w20_reported is not None:
-                patch.setattr(Landing, "turbulence_w20", property(lambda self: w20_reported))
-            policy = mjland.load_policy("autopilot", env)
+        policy = Autopilot(env, assumed_w20=assumed_w20)
         return sum(fly(env, policy)[0]["landed"] for _ in range(30))
 
     adjusted, still_air_law = landed(None), landed(0.0)

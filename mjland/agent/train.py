@@ -68,6 +68,11 @@ def define_flags(flag_values=flags.FLAGS):
                        "wall-clock (counted from the start of the run, warm start included).", **define)
     flags.DEFINE_string("turbulence", None, "Train under turbulence: light, moderate, severe or W20 in m/s.",
                         **define)
+    flags.DEFINE_float("turbulence_fraction", 1.0, "Share of the episodes (training and evaluation) flown in "
+                       "--turbulence, drawn per episode; the others are calm.", **define)
+    flags.DEFINE_string("teacher_turbulence", None, "The autopilot flies this level's gust margin (or W20 in m/s) "
+                        "in every episode, calm or not: labels the camera need not tell apart. Default: each "
+                        "episode's own turbulence.", **define)
     flags.DEFINE_string("init_policy", None, "Start the actor (and its target) from this policy.pt's weights: "
                         "fine-tuning a shipped policy. Its network options must match the agent's, except "
                         "that --frame_stack may be longer (the older images start with zero weights).", **define)
@@ -220,6 +225,8 @@ class RunSettings:
     eval_episodes: int = 5
     checkpoint_every: int = 5_000
     turbulence: str = None
+    turbulence_fraction: float = 1.0
+    teacher_turbulence: str = None
     wall_budget_s: float = None
     perturb: bool = False
     init_policy: str = None
@@ -234,12 +241,14 @@ class Trainer:
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         options = dict(state=True, turbulence=turbulence.parse_level(settings.turbulence),
+                       turbulence_fraction=settings.turbulence_fraction,
                        perturbation=PERTURBATION if settings.perturb else None)
         self.env = mjland.load(settings.task, seed=settings.seed, **options)
         self.eval_env = mjland.load(settings.task, seed=settings.seed + 10_000, **options)
         self.agent = DDPG(self.config, self.env.action_spec(), STATE_SIZE, device=device, seed=settings.seed)
         self.rng = np.random.default_rng(settings.seed)
-        self.pilot = Autopilot(self.env)   # the demonstrator, and with expert_labels the labeller
+        # The demonstrator, and with expert_labels the labeller.
+        self.pilot = Autopilot(self.env, assumed_w20=turbulence.parse_level(settings.teacher_turbulence))
         self.frames = FrameStack(config.frame_stack)   # what the actor sees while training
         self.step = self.episodes = 0
         self.wall_offset = 0.0
@@ -524,6 +533,21 @@ def _jsonable(config: Config) -> dict:
     return json.loads(json.dumps(dataclasses.asdict(config)))   # tuples -> lists, as flags.json holds them
 
 
+def check_turbulence_settings(settings: RunSettings) -> None:
+    """Refuses a bad turbulence level or fraction before the run directory is written."""
+    for name in ("turbulence", "teacher_turbulence"):
+        level = turbulence.parse_level(getattr(settings, name))
+        if level is not None:
+            try:
+                turbulence.wind_at_20_ft(level)
+            except ValueError as error:
+                raise ValueError(f"--{name}: {error}") from None
+    if not 0.0 <= settings.turbulence_fraction <= 1.0:
+        raise ValueError(f"--turbulence_fraction must be in [0, 1], got {settings.turbulence_fraction}")
+    if settings.turbulence_fraction < 1.0 and settings.turbulence is None:
+        raise ValueError("--turbulence_fraction < 1 needs --turbulence (the level of the other episodes)")
+
+
 def train(settings: RunSettings, config: Config, logdir: str, resume: bool = False, progress=progress_line):
     """Runs (or resumes) training in `logdir`; returns the Trainer. Raises TrainingDiverged on a NaN loss."""
     if settings.task not in mjland.TASKS:
@@ -531,6 +555,7 @@ def train(settings: RunSettings, config: Config, logdir: str, resume: bool = Fal
     if config.dagger_iterations and not (config.expert_labels and config.demo_episodes):
         raise ValueError("dagger_iterations needs expert_labels=true and demo_episodes > 0 (the rounds "
                          "clone the autopilot's labels, starting from the demonstrations)")
+    check_turbulence_settings(settings)
     if settings.init_policy and not resume:
         read_init_policy(settings.init_policy, config)   # a bad file is refused before the run directory exists
     prepare_logdir(logdir, settings, config, resume)
