@@ -234,6 +234,12 @@ def test_bad_runs_are_refused_with_the_reason(tmp_path):
     with pytest.raises(ValueError, match="dagger_iterations needs expert_labels"):
         train.train(_settings(), preset("fast", dagger_iterations=1), str(tmp_path / "unlabelled"), progress=_quiet)
     assert not (tmp_path / "unlabelled").exists()
+    for bad, match in ((dict(turbulence="light", turbulence_fraction=1.2), "--turbulence_fraction must be in"),
+                       (dict(turbulence_fraction=0.5), "needs --turbulence"),
+                       (dict(teacher_turbulence="gale"), "--teacher_turbulence: unknown turbulence level 'gale'")):
+        with pytest.raises(ValueError, match=match):
+            train.train(_settings(**bad), _config(), str(tmp_path / "gusts"), progress=_quiet)
+        assert not (tmp_path / "gusts").exists()
     corrupt = tmp_path / "run" / "checkpoint.pt"
     corrupt.write_bytes(corrupt.read_bytes()[:1000])
     with pytest.raises(ValueError, match="checkpoint.pt"):

@@ -86,3 +86,35 @@ def test_gust_adjusted_approach_lands_more_in_light_turbulence():
 
     adjusted, still_air_law = landed(None), landed(0.0)
     assert adjusted >= still_air_law + 4, (adjusted, still_air_law)
+
+
+def test_assumed_gust_margin_flies_faster_in_calm_air_and_still_lands():
+    """A teacher for training across calm and gusty episodes flies one law in both: with light
+    turbulence's margin assumed, calm-air touchdowns come faster (sigma_u = 1.5 m/s on final) and land."""
+    from mjland.autopilot import Autopilot
+
+    def touchdowns(assumed_w20):
+        env = mjland.load("land_random", seed=4, state=True)
+        pilot = Autopilot(env, assumed_w20=assumed_w20)
+        return [fly(env, pilot)[0] for _ in range(8)]
+
+    margin, plain = touchdowns("light"), touchdowns(None)
+    assert all(o["landed"] for o in margin), [o["missed_limits"] or o["terminated_by"] for o in margin]
+    faster = np.mean([o["airspeed"] for o in margin]) - np.mean([o["airspeed"] for o in plain])
+    assert faster > 0.5, faster
+    with pytest.raises(ValueError, match="light"):
+        Autopilot(mjland.load("land_case1"), assumed_w20="gale")
+
+
+def test_autopilot_reads_each_episodes_turbulence_at_its_start():
+    from mjland.autopilot import Autopilot
+    env = mjland.load("land_random", seed=5, state=True, turbulence="moderate", turbulence_fraction=0.5)
+    pilot, fixed = Autopilot(env), Autopilot(env, assumed_w20=0.0)
+    seen = set()
+    for _ in range(10):
+        timestep = env.reset()
+        pilot(timestep), fixed(timestep)
+        assert pilot.gust_speed == pytest.approx(3.03, abs=0.01) if env.task.turbulence_w20 else pilot.gust_speed == 0
+        assert fixed.gust_speed == 0.0
+        seen.add(bool(env.task.turbulence_w20))
+    assert seen == {True, False}

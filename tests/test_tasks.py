@@ -247,6 +247,11 @@ def test_bad_options_name_the_problem():
         mjland.load("land_case1", wind=(1.0, 2.0))
     with pytest.raises(ValueError, match="multiple"):
         mjland.load("land_case1", control_timestep=0.041)
+    for fraction in (1.5, -0.1, "half", True):
+        with pytest.raises(ValueError, match="turbulence_fraction must be a number in"):
+            mjland.load("land_case1", turbulence="light", turbulence_fraction=fraction)
+    with pytest.raises(ValueError, match="needs a turbulence level"):
+        mjland.load("land_case1", turbulence_fraction=0.5)
 
 
 def test_steady_wind_is_air_relative():
@@ -271,3 +276,27 @@ def test_turbulence_moves_the_air():
     calm.reset()
     calm.step(NEUTRAL)
     assert calm.physics.wind == (0.0, 0.0, 0.0)
+
+
+def test_turbulence_fraction_flies_that_share_of_episodes_in_gusts_and_the_rest_calm():
+    env = mjland.load("land_case1", turbulence="light", turbulence_fraction=0.3, seed=2)
+    gusty = 0
+    for _ in range(60):
+        env.reset()
+        winds = []
+        for _ in range(5):
+            env.step(NEUTRAL)
+            winds.append(env.physics.wind)
+        if env.task.turbulence_w20:
+            gusty += 1
+            assert np.abs(winds).max() > 0.0
+        else:
+            assert np.all(np.array(winds) == 0.0)
+    assert 9 <= gusty <= 27, gusty   # binomial(60, 0.3): mean 18, sd 3.5
+    # A fraction of 1 draws nothing from the gust stream: the same gusts as without the option.
+    whole, default = (mjland.load("land_case1", turbulence="light", seed=2, **extra)
+                      for extra in (dict(turbulence_fraction=1.0), {}))
+    for env in (whole, default):
+        env.reset()
+        env.step(NEUTRAL)
+    assert whole.physics.wind == default.physics.wind != (0.0, 0.0, 0.0)

@@ -311,3 +311,18 @@ def test_ablation_summary_of_a_run(tmp_path, monkeypatch):
     lines = [line for line in ablation.table("land_case1", ablation.record_runs("land_case1")).splitlines()
              if line.startswith("| fast |") or line.startswith("| no_td3")]
     assert lines[1] == row and lines[0].startswith("| fast | ") and len(lines) == 2
+
+
+def test_train_commands_repeat_the_turbulence_options():
+    import dataclasses
+    from mjland import results
+    from mjland.agent.config import preset
+    settings = dict(task="land_random", agent="dagger", seed=9, steps=1000, eval_every=5000, turbulence="light",
+                    turbulence_fraction=0.5, teacher_turbulence="light")
+    flags_json = dict(settings=settings, config=json.loads(json.dumps(dataclasses.asdict(preset("dagger")))))
+    command, = results.train_commands(flags_json, "land_random-mixed")
+    assert "--turbulence light --turbulence_fraction 0.5 --teacher_turbulence light" in command
+    # Runs written before the options existed read as their defaults and repeat none of them.
+    del settings["turbulence_fraction"], settings["teacher_turbulence"]
+    command, = results.train_commands(flags_json, "land_random-mixed")
+    assert "--turbulence light --logdir" in command and "fraction" not in command
