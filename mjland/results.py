@@ -1,7 +1,7 @@
 """The README's results section, generated: ship a trained policy, evaluate, plot, animate.
 
     python -m mjland.results candidates --run runs/land_case1-dagger-perturb-seed0 [--episodes 20] [--jobs 2]
-                                        [--finalists 5 --final_episodes 100]
+                                        [--finalists 5 --final_episodes 100] [--turbulence light]
     python -m mjland.results ship --run runs/land_case3-fast-seed0 --name land_case3 [--best | --landed_step N]
     python -m mjland.results curve --run runs/land_case1-paper-seed0
     python -m mjland.results evaluate [--tasks land_case1,land_case2] [--episodes 100]
@@ -10,8 +10,9 @@
 
 `candidates` flies every actor a run kept (each landed evaluation's, the best, the final) on its task's
 fixed start and on seeded starts other than the report's, to choose which to ship; `--finalists` flies
-the best few again on more starts. `ship` copies a run's policy into policies/ with its flags, its
-evaluation curve (docs/curves/) and a summary (policies/<name>.md). `curve` keeps only the curve (a
+the best few again on more starts; `--turbulence` flies the seeded starts in turbulence. `ship` copies a
+run's policy into policies/ with its flags, its evaluation curve (docs/curves/) and a summary
+(policies/<name>.md). `curve` keeps only the curve (a
 run that is not shipped, e.g. the `paper` preset). `evaluate` flies every shipped policy and the
 autopilot on the same seeded starts (REPORT_SEED, held out from training), under each CONDITION, into
 docs/results.json (tasks not named keep their earlier results if they were flown on the same seed).
@@ -36,6 +37,7 @@ from mjland import evaluate as evaluation
 from mjland.agent.checkpoint import load_policy_file
 from mjland.agent.config import from_saved, preset
 from mjland.agent.train import RunSettings, option_text
+from mjland.sim import turbulence
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 POLICIES = os.path.join(ROOT, "policies")
@@ -280,7 +282,7 @@ def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print) 
 
 
 def candidates(run: str, episodes: int, seed: int = SELECTION_SEED, jobs: int = 1, finalists: int = 0,
-               final_episodes: int = 100) -> list:
+               final_episodes: int = 100, turbulence_level=None) -> list:
     """Flies each actor the run kept (landed/ by step, then policy_best.pt and policy.pt) on its task's
     fixed start (a paper case) and on `episodes` seeded starts (perturbed around the case, or random);
     returns one row per actor. Choose what to ship on a seed other than the report's, so that the
@@ -290,7 +292,8 @@ def candidates(run: str, episodes: int, seed: int = SELECTION_SEED, jobs: int = 
     The best of many actors on a few starts is an optimistic pick. `finalists` > 0 flies that many of
     the best (landed the most, then nearest the centreline) again on `final_episodes` starts of the
     same seed, the first `episodes` of them the same starts as before; their rows gain `final`, that
-    summary (None in the others)."""
+    summary (None in the others). `turbulence_level` (as `mjland.tasks.Landing`) flies the seeded starts
+    in turbulence; the fixed start stays calm, as the paper flew it."""
     if seed == REPORT_SEED:
         raise ValueError(f"seed {seed} draws the report's starts (evaluate); choose on another seed")
     if jobs < 1:
@@ -309,13 +312,14 @@ def candidates(run: str, episodes: int, seed: int = SELECTION_SEED, jobs: int = 
     paths += [p for p in (os.path.join(run, "policy_best.pt"), os.path.join(run, "policy.pt")) if os.path.exists(p)]
     if not paths:
         raise ValueError(f"{run}: no actors kept (landed/, policy_best.pt, policy.pt)")
-    rows = _in_parallel(_candidate_row, [(run, task, path, episodes, seed) for path in paths], jobs)
+    rows = _in_parallel(_candidate_row, [(run, task, path, episodes, seed, turbulence_level) for path in paths],
+                        jobs)
     for row in rows:
         row["final"] = None
     if finalists:
         best = sorted(rows, key=_selection_rank)[:finalists]
-        finals = _in_parallel(_starts_summary, [(task, os.path.join(run, r["actor"]), final_episodes, seed)
-                                                for r in best], jobs)
+        finals = _in_parallel(_starts_summary, [(task, os.path.join(run, r["actor"]), final_episodes, seed,
+                                                 turbulence_level) for r in best], jobs)
         for row, final in zip(best, finals):
             row["final"] = final
     return rows
@@ -337,7 +341,7 @@ def _selection_rank(row: dict) -> tuple:
     return -row["starts"]["success_rate"], math.inf if lateral is None else lateral["mean"]
 
 
-def _candidate_row(run: str, task: str, path: str, episodes: int, seed: int) -> dict:
+def _candidate_row(run: str, task: str, path: str, episodes: int, seed: int, turbulence_level=None) -> dict:
     """One actor of `candidates`: its fixed start (a paper case) and its seeded starts."""
     row = dict(actor=os.path.relpath(path, run), step=load_policy_file(path).get("step"), fixed=None)
     if task in PAPER:
@@ -345,23 +349,25 @@ def _candidate_row(run: str, task: str, path: str, episodes: int, seed: int) -> 
         height, lateral = PAPER[task]
         row["meets_paper"] = bool(row["fixed"]["landed"] and row["fixed"]["final_height"] < height
                                   and row["fixed"]["lateral_error"] < lateral)
-    row["starts"] = _starts_summary(task, path, episodes, seed)
+    row["starts"] = _starts_summary(task, path, episodes, seed, turbulence_level)
     return row
 
 
-def _starts_summary(task: str, path: str, episodes: int, seed: int) -> dict:
+def _starts_summary(task: str, path: str, episodes: int, seed: int, turbulence_level=None) -> dict:
     """The summary of an actor flown on `episodes` starts of `seed` (perturbed around a case, or random)."""
-    return evaluation.evaluate(task, path, episodes, seed, perturb=task != "land_random")["summary"]
+    return evaluation.evaluate(task, path, episodes, seed, turbulence_level=turbulence_level,
+                               perturb=task != "land_random")["summary"]
 
 
-def candidates_table(rows: list, seed: int) -> str:
+def candidates_table(rows: list, seed: int, turbulence_level=None) -> str:
     """The rows of `candidates` as a markdown table (a finalists' column when there were finalists)."""
     def metres(summary, key):
         return "-" if summary is None or summary.get(key) is None else f"{summary[key]:.3g}"
     starts = rows[0]["starts"]["episodes"]
+    turbulence_text = f", {turbulence_level} turbulence" if turbulence_level is not None else ""
     finals = [r["final"] for r in rows if r.get("final")]
     header = (f"| actor | env step | fixed start: landed | final height m | lateral error m | paper's numbers | "
-              f"landed of {starts} starts (seed {seed}) | their lateral error m, mean |")
+              f"landed of {starts} starts (seed {seed}{turbulence_text}) | their lateral error m, mean |")
     if finals:
         header += f" finalists: landed of {finals[0]['episodes']} starts |"
     lines = [header, "|" + "---|" * header.count(" |")]
@@ -550,9 +556,10 @@ def main(argv):
         raise app.UsageError(f"{command} needs --run <run directory>")
     if command == "candidates":
         seed = SELECTION_SEED if options.seed is None else options.seed
+        level = turbulence.parse_level(options.turbulence)
         rows = candidates(options.run, options.episodes or 20, seed, options.jobs, options.finalists,
-                          options.final_episodes)
-        print(candidates_table(rows, seed))
+                          options.final_episodes, level)
+        print(candidates_table(rows, seed, level))
     elif command == "ship":
         if not options.name:
             raise app.UsageError("ship needs --name (e.g. land_case1)")
@@ -586,6 +593,8 @@ if __name__ == "__main__":
                          "(candidates: default 20).", lower_bound=1)
     flags.DEFINE_integer("seed", None, f"Seed of the starts and turbulence (evaluate, gif: default {REPORT_SEED}; "
                          f"candidates: default {SELECTION_SEED}).")
+    flags.DEFINE_string("turbulence", None, "Fly the seeded starts in turbulence: light, moderate, severe or "
+                        "W20 in m/s (candidates).")
     flags.DEFINE_integer("jobs", 1, "Actors flown at a time, one process each (candidates).", lower_bound=1)
     flags.DEFINE_integer("finalists", 0, "The actors that landed the most, flown again on --final_episodes "
                          "starts (candidates).", lower_bound=0)

@@ -184,6 +184,12 @@ def test_results_ship_evaluate_and_render(tmp_path, monkeypatch):
                                                                  3, 1, perturb=True)["summary"]
     assert final_rows[1]["final"] is None
     assert "finalists: landed of 3 starts |" in results.candidates_table(final_rows, results.SELECTION_SEED)
+    # In turbulence the seeded starts fly in gusts, the fixed start as the paper flew it.
+    gusty = results.candidates(str(run), episodes=2, turbulence_level="moderate")
+    assert gusty[1]["starts"] == results.evaluation.evaluate("land_case1", str(run / "policy.pt"), 2, 1,
+                                                             turbulence_level="moderate", perturb=True)["summary"]
+    assert gusty[1]["starts"] != rows[1]["starts"] and gusty[1]["fixed"] == rows[1]["fixed"]
+    assert "(seed 1, moderate turbulence)" in results.candidates_table(gusty, 1, "moderate")
     assert re.search(r"\| landed/policy-8000\.pt \| (\d+|-) \| yes \| [\d.]+ \| [\d.]+ \| met \| \d+% \|", table), table
 
     evaluated = results.evaluate_all(["land_case1"], episodes=2, progress=lambda line: None)
