@@ -17,7 +17,9 @@ State feedback on the privileged flight state (mjland.tasks.STATE_LAYOUT):
   gust factor, peak gusts taken as 2 sigma), and the throttle keeps holding that
   speed through the flare instead of idling (until it floats past the last aim
   point), so a gust that cuts the airspeed in the float does not drop the
-  aircraft. Without turbulence nothing changes. `assumed_w20` instead flies one gust
+  aircraft; below 2 m the L1 distance shortens to 11 m, so that the float, where the
+  bank is held small, tracks the centreline against side gusts. Without turbulence
+  nothing changes. `assumed_w20` instead flies one gust
   margin in every episode, calm or not (a teacher whose law the camera need not tell apart).
 
     python -m mjland.autopilot --task land_case1      # one episode, prints the outcome as JSON
@@ -56,6 +58,7 @@ class Autopilot:
     FLARE_IDLE_HEIGHT = 1.0      # m, in still air the throttle idles below this height
     BELLY_HEIGHT = 0.115         # m, centre-of-mass height when resting on the belly
     L1 = 16.0                    # m, L1 guidance distance near the centreline
+    GROUND_L1, GROUND_L1_HEIGHT = 11.0, 2.0   # m: in turbulence, a tighter L1 below this height
     COURSE_MARGIN = math.radians(10)     # the L1 course stays this far inside the task's yaw border
     ARC_MIN_HEADING = math.radians(12)   # converging faster than this: fly a tangent arc
     ROLL_IN_TIME = 1.2           # s, lateral distance allowed for rolling into the arc
@@ -115,6 +118,7 @@ class Autopilot:
         airspeed = float(np.linalg.norm(state[18:21]))   # pitot: what the throttle holds
         ground_speed = max(math.hypot(vx, vy), 1.0)
         track = math.atan2(vy, vx)
+        height = z - self.BELLY_HEIGHT
 
         # Lateral: an arc tangent to the centreline while converging at a large angle, else L1.
         heading_error = math.atan2(math.sin(track), math.cos(track))   # track relative to +x
@@ -126,9 +130,10 @@ class Autopilot:
             radius = max(room / (1.0 - math.cos(heading_error)), 1.0)
             accel_left = math.copysign(ground_speed * ground_speed / radius, -heading_error)
         else:
-            accel_left = self._l1_acceleration(y, track, ground_speed, self._course_limits())
+            l1 = self.GROUND_L1 if self._gust_speed and height < self.GROUND_L1_HEIGHT else self.L1
+            accel_left = self._l1_acceleration(y, track, ground_speed, self._course_limits(), l1)
         # Wings come level near the ground (no wingtip strike, roll within the landing limit).
-        bank_limit = min(self._bank_limit, self.GROUND_BANK_LIMIT + self.BANK_PER_METRE * max(z - self.BELLY_HEIGHT, 0.0))
+        bank_limit = min(self._bank_limit, self.GROUND_BANK_LIMIT + self.BANK_PER_METRE * max(height, 0.0))
         bank_cmd = _clip(-math.atan(accel_left / GRAVITY), -bank_limit, bank_limit)
         # Bank through a limited roll-rate command; steady roll rate is ~0.267 V delta_a (Clda / Clp).
         roll_rate_cmd = _clip(self.K_BANK * (bank_cmd - roll), -self.ROLL_RATE_LIMIT, self.ROLL_RATE_LIMIT)
@@ -140,7 +145,6 @@ class Autopilot:
         rudder = _clip(self.K_SIDESLIP * beta, -0.35, 0.35)
 
         # Longitudinal: glide to the aim point along the expected path, then flare.
-        height = z - self.BELLY_HEIGHT
         heading_change = abs(math.atan2(math.sin(track), math.cos(track)))
         turn_radius = ground_speed * ground_speed / (GRAVITY * math.tan(self._bank_limit))
         # Past the turn, keep a straight final whose length grows with the turn still to fly.
@@ -180,17 +184,17 @@ class Autopilot:
             return -math.pi, math.pi
         return yaw_range[0] + self.COURSE_MARGIN, yaw_range[1] - self.COURSE_MARGIN
 
-    def _l1_acceleration(self, y, track, ground_speed, course_limits):
-        """Leftward acceleration (m/s^2) towards a point L1 ahead on the centreline.
+    def _l1_acceleration(self, y, track, ground_speed, course_limits, l1):
+        """Leftward acceleration (m/s^2) towards a point l1 (m) ahead on the centreline.
 
         The point's bearing is held within course_limits (rad): an intercept steeper
         than the yaw border allows would end the episode before reaching the line.
         """
-        ahead = math.sqrt(self.L1 * self.L1 - y * y) if abs(y) < self.L1 else 0.0
+        ahead = math.sqrt(l1 * l1 - y * y) if abs(y) < l1 else 0.0
         bearing = _clip(math.atan2(-y, ahead), *course_limits)
         eta = bearing - track
         eta = _clip(math.atan2(math.sin(eta), math.cos(eta)), -math.pi / 2, math.pi / 2)
-        return 2.0 * ground_speed * ground_speed / self.L1 * math.sin(eta)
+        return 2.0 * ground_speed * ground_speed / l1 * math.sin(eta)
 
     @staticmethod
     def _body_lateral_velocity(state):

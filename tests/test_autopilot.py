@@ -118,3 +118,20 @@ def test_autopilot_reads_each_episodes_turbulence_at_its_start():
         assert fixed.gust_speed == 0.0
         seen.add(bool(env.task.turbulence_w20))
     assert seen == {True, False}
+
+
+def test_tighter_ground_l1_keeps_the_float_on_the_centreline_in_side_gusts(monkeypatch):
+    """Below GROUND_L1_HEIGHT in turbulence the L1 distance shortens: on the same seeded light-turbulence
+    starts and gust streams, fewer touchdowns end more than 0.5 m off the centreline than with one L1."""
+    from mjland.autopilot import Autopilot
+
+    def lateral_misses_and_landings():
+        env = mjland.load("land_random", seed=0, state=True, turbulence="light")
+        pilot = Autopilot(env)
+        outcomes = [fly(env, pilot)[0] for _ in range(60)]
+        return sum("lateral" in (o["missed_limits"] or []) for o in outcomes), sum(o["landed"] for o in outcomes)
+
+    tight = lateral_misses_and_landings()   # measured: 4 lateral misses, 51 landed; with one L1 11 and 36
+    monkeypatch.setattr(Autopilot, "GROUND_L1", Autopilot.L1)
+    one_l1 = lateral_misses_and_landings()
+    assert tight[0] + 4 <= one_l1[0] and tight[1] > one_l1[1], (tight, one_l1)
