@@ -19,8 +19,8 @@ State feedback on the privileged flight state (mjland.tasks.STATE_LAYOUT):
   point), so a gust that cuts the airspeed in the float does not drop the
   aircraft; below 2 m the L1 distance shortens to 11 m, so that the float, where the
   bank is held small, tracks the centreline against side gusts. Without turbulence
-  nothing changes. `assumed_w20` instead flies one gust
-  margin in every episode, calm or not (a teacher whose law the camera need not tell apart).
+  nothing changes. `assumed_w20` instead flies one gust margin in every episode, calm
+  or not (a teacher whose law the camera need not tell apart).
 
     python -m mjland.autopilot --task land_case1      # one episode, prints the outcome as JSON
     python -m mjland.autopilot --task land_random --episodes 50 --seed 0   # plus a summary line

@@ -73,8 +73,9 @@ def test_autopilot_intercept_stays_inside_the_yaw_border(bounded, monkeypatch):
 
 
 def test_gust_adjusted_approach_lands_more_in_light_turbulence():
-    """Told the turbulence (W20), the autopilot flies final faster and keeps power in the flare; on the
-    same seeded starts and gust streams that lands more than its still-air law, which ignores the report."""
+    """Told the turbulence (W20), the autopilot flies final faster, keeps power in the flare and tracks
+    the centreline tighter in the float; on the same seeded starts and gust streams that lands more than
+    its still-air law, which ignores the report."""
     from mjland.autopilot import Autopilot
     from mjland.sim import turbulence
 
