@@ -12,10 +12,10 @@
 fixed start and on seeded starts other than the report's, to choose which to ship; `--finalists` flies
 the best few again on more starts; `--turbulence` flies the seeded starts in turbulence. `ship` copies a
 run's policy into policies/ with its flags, its evaluation curve (docs/curves/) and a summary
-(policies/<name>.md). `curve` keeps only the curve (a
-run that is not shipped, e.g. the `paper` preset). `evaluate` flies every shipped policy and the
-autopilot on the same seeded starts (REPORT_SEED, held out from training), under each CONDITION, into
-docs/results.json (tasks not named keep their earlier results if they were flown on the same seed).
+(policies/<name>.md). `curve` keeps only the curve (a run that is not shipped, e.g. the `paper` preset).
+`evaluate` flies every shipped policy and the autopilot on the same seeded starts (REPORT_SEED, held out
+from training), under each CONDITION, into docs/results.json (tasks not named keep their earlier results
+if they were flown on the same seed).
 `render` writes docs/learning_curves.png and the results section of README.md from those files. `gif`
 makes docs/landings.gif: one landing per task by its shipped policy.
 """
