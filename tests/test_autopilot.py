@@ -115,7 +115,10 @@ def test_autopilot_reads_each_episodes_turbulence_at_its_start():
     for _ in range(10):
         timestep = env.reset()
         pilot(timestep), fixed(timestep)
-        assert pilot.gust_speed == pytest.approx(3.03, abs=0.01) if env.task.turbulence_w20 else pilot.gust_speed == 0
+        if env.task.turbulence_w20:
+            assert pilot.gust_speed == pytest.approx(3.03, abs=0.01)   # moderate's sigma_u near the ground
+        else:
+            assert pilot.gust_speed == 0.0
         assert fixed.gust_speed == 0.0
         seen.add(bool(env.task.turbulence_w20))
     assert seen == {True, False}
