@@ -8,6 +8,10 @@ for the episodes that did not land, each landing limit their touchdowns exceeded
 `--perturb` draws every start around the task's own (`mjland.tasks.PERTURBATION`: +-3 m in x, +-2 m in
 y, +-1 m in z, +-5 deg of heading, +-1 m/s of speed).
 
+`--turbulence_axes w` (any subset of uvw) keeps only those gust components of `--turbulence`, from the
+same noise draws as the full turbulence of that seed: `--turbulence moderate --turbulence_axes w` flies
+its vertical gusts alone.
+
 `--policy` is a policy.pt path, `autopilot`, `zero` (all commands 0) or `random` (uniform, seeded).
 """
 
@@ -30,19 +34,19 @@ def fly(env, policy):
 
 
 def evaluate(task: str, policy_spec: str, episodes: int, seed: int = 0, wind=None, turbulence_level=None,
-             perturb: bool = False, on_episode=None) -> dict:
+             perturb: bool = False, on_episode=None, turbulence_axes: str = "uvw") -> dict:
     """Flies `episodes` seeded, noise-free episodes; returns the outcomes, returns and their summary.
 
     Args:
       task: a task name; policy_spec: as `mjland.load_policy`; seed: start draws and turbulence.
-      wind: steady world wind, m/s; turbulence_level: as `mjland.tasks.Landing`.
+      wind: steady world wind, m/s; turbulence_level, turbulence_axes: as `mjland.tasks.Landing`.
       perturb: draw each start around the task's own (`mjland.tasks.PERTURBATION`).
       on_episode: called with (outcome, return) after each episode.
     """
     import mjland
     from mjland.tasks import PERTURBATION
     env = mjland.load(task, seed=seed, state=policy_spec == "autopilot", wind=wind, turbulence=turbulence_level,
-                      perturbation=PERTURBATION if perturb else None)
+                      turbulence_axes=turbulence_axes, perturbation=PERTURBATION if perturb else None)
     policy = mjland.load_policy(policy_spec, env, seed=seed)
     outcomes, returns = [], []
     for _ in range(episodes):
@@ -112,12 +116,14 @@ def main(argv):
                          "does not exist")
     result = evaluate(options.task, options.policy, options.episodes, options.seed, _parse_wind(options.wind),
                       turbulence.parse_level(options.turbulence), options.perturb,
-                      on_episode=lambda outcome, total: print(json.dumps(dict(outcome, episode_return=total))))
+                      on_episode=lambda outcome, total: print(json.dumps(dict(outcome, episode_return=total))),
+                      turbulence_axes=options.turbulence_axes)
     print(table(result["summary"]))
     if options.json:
         with open(options.json, "w") as f:
             json.dump(dict(task=options.task, policy=options.policy, seed=options.seed, wind=options.wind,
-                           turbulence=options.turbulence, perturb=options.perturb, **result), f, indent=2)
+                           turbulence=options.turbulence, turbulence_axes=options.turbulence_axes,
+                           perturb=options.perturb, **result), f, indent=2)
 
 
 if __name__ == "__main__":
@@ -127,6 +133,8 @@ if __name__ == "__main__":
     flags.DEFINE_integer("seed", 0, "Seed of the start draws, turbulence and the random policy.")
     flags.DEFINE_string("wind", None, "Steady wind x,y,z in m/s (world frame, the velocity of the air).")
     flags.DEFINE_string("turbulence", None, "light, moderate, severe or W20 in m/s.")
+    flags.DEFINE_string("turbulence_axes", "uvw", "Gust components of --turbulence to keep: a subset of uvw "
+                        "(along the flight direction, lateral, vertical).")
     flags.DEFINE_bool("perturb", False, "Draw every start around the task's own (see the module docstring).")
     flags.DEFINE_string("json", None, "Also write every outcome and the summary to this file.")
     app.run(main)

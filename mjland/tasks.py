@@ -135,7 +135,7 @@ class Landing(base.Task):
 
     def __init__(self, start, borders, wind=None, turbulence_level=None, state=False,
                  image_pipeline="direct", seed=None, time_limit=TIME_LIMIT, control_timestep=CONTROL_TIMESTEP,
-                 perturbation=None, turbulence_fraction=1.0):
+                 perturbation=None, turbulence_fraction=1.0, turbulence_axes=turbulence.AXES):
         """Args:
           start: a `Start`, or a callable rng -> `Start` drawn at every reset.
           perturbation: a `Perturbation` applied to every start (from the start stream), or None.
@@ -145,6 +145,8 @@ class Landing(base.Task):
             light/moderate/severe), or the wind speed at 20 ft W20 in m/s.
           turbulence_fraction: the share of episodes flown in that turbulence, each episode drawn
             from the turbulence stream (the others are calm), for training across both; default all.
+          turbulence_axes: the gust components flown, a subset of "uvw" (along the flight
+            direction, lateral, vertical), to tell what each does; default all three.
           state: also observe the privileged `state` vector.
           image_pipeline: 'direct' (render 128x128) or 'paper' (640x480 -> 128x128).
           seed: seeds the start draws and the turbulence (separate streams).
@@ -167,8 +169,11 @@ class Landing(base.Task):
         self._image_pipeline = image_pipeline
         self._time_limit = time_limit
         self._control_timestep = control_timestep
+        turbulence.axes_mask(turbulence_axes)
+        if turbulence_axes != turbulence.AXES and turbulence_level is None:
+            raise ValueError(f"turbulence_axes {turbulence_axes!r} needs a turbulence level (whose gusts to keep)")
         self._turbulence = (None if turbulence_level is None else
-                            turbulence.DrydenTurbulence(turbulence_level, np.random.default_rng()))
+                            turbulence.DrydenTurbulence(turbulence_level, np.random.default_rng(), turbulence_axes))
         if isinstance(turbulence_fraction, bool) or not isinstance(turbulence_fraction, (int, float)) \
                 or not 0.0 <= turbulence_fraction <= 1.0:
             raise ValueError(f"turbulence_fraction must be a number in [0, 1], got {turbulence_fraction!r}")
@@ -337,12 +342,12 @@ def flight_state_vector(physics) -> np.ndarray:
 
 def _environment(start, borders, control_timestep=CONTROL_TIMESTEP, time_limit=TIME_LIMIT, wind=None,
                  turbulence=None, state=False, image_pipeline="direct", seed=None, perturbation=None,
-                 turbulence_fraction=1.0):
+                 turbulence_fraction=1.0, turbulence_axes=turbulence.AXES):
     physics = LandingPhysics.from_scene()
     task = Landing(start, borders, wind=wind, turbulence_level=turbulence, state=state,
                    image_pipeline=image_pipeline, seed=seed, time_limit=time_limit,
                    control_timestep=control_timestep, perturbation=perturbation,
-                   turbulence_fraction=turbulence_fraction)
+                   turbulence_fraction=turbulence_fraction, turbulence_axes=turbulence_axes)
     return control.Environment(physics, task, time_limit=time_limit, control_timestep=control_timestep)
 
 
@@ -352,7 +357,7 @@ def land_case1(**options):
 
     Args:
       **options: control_timestep, time_limit, wind, turbulence, turbulence_fraction,
-        state, image_pipeline, seed, perturbation (see `Landing`).
+        turbulence_axes, state, image_pipeline, seed, perturbation (see `Landing`).
     """
     return _environment(CASE1, ALIGNED_BORDERS, **options)
 

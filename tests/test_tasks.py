@@ -252,6 +252,10 @@ def test_bad_options_name_the_problem():
             mjland.load("land_case1", turbulence="light", turbulence_fraction=fraction)
     with pytest.raises(ValueError, match="needs a turbulence level"):
         mjland.load("land_case1", turbulence_fraction=0.5)
+    with pytest.raises(ValueError, match="turbulence_axes 'w' needs a turbulence level"):
+        mjland.load("land_case1", turbulence_axes="w")
+    with pytest.raises(ValueError, match="subset of 'uvw'"):
+        mjland.load("land_case1", turbulence="light", turbulence_axes="z")
 
 
 def test_steady_wind_is_air_relative():
@@ -276,6 +280,26 @@ def test_turbulence_moves_the_air():
     calm.reset()
     calm.step(NEUTRAL)
     assert calm.physics.wind == (0.0, 0.0, 0.0)
+
+
+def test_turbulence_axes_fly_those_components_of_the_same_gusts_in_the_world_frame():
+    """Vertical gusts alone keep world-z, the horizontal ones x and y, of the same noise draws: equal to
+    the full turbulence's at the first step, close after it (airspeed and height shape the filters)."""
+    winds = {}
+    for axes in ("uvw", "w", "uv"):
+        env = mjland.load("land_case2", turbulence="moderate", turbulence_axes=axes, seed=3)
+        env.reset()
+        winds[axes] = []
+        for _ in range(25):
+            env.step(NEUTRAL)
+            winds[axes].append(env.physics.wind)
+    full, vertical, horizontal = (np.array(winds[axes]) for axes in ("uvw", "w", "uv"))
+    assert np.all(full != 0.0)
+    np.testing.assert_array_equal(vertical[0], full[0] * [0.0, 0.0, 1.0])
+    np.testing.assert_array_equal(horizontal[0], full[0] * [1.0, 1.0, 0.0])
+    assert np.all(vertical[:, :2] == 0.0) and np.all(horizontal[:, 2] == 0.0)
+    for kept, i in ((vertical, 2), (horizontal, 0), (horizontal, 1)):
+        assert np.corrcoef(kept[:, i], full[:, i])[0, 1] > 0.99   # measured 0.9996 and more
 
 
 def test_turbulence_fraction_flies_that_share_of_episodes_in_gusts_and_the_rest_calm():

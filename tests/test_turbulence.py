@@ -128,3 +128,20 @@ def test_task_reports_its_w20():
     assert mjland.load("land_case1").task.turbulence_w20 == 0.0
     assert mjland.load("land_case1", turbulence=8.0).task.turbulence_w20 == 8.0
     assert mjland.load("land_case1", turbulence="moderate").task.turbulence_w20 == turbulence.LEVELS["moderate"]
+
+
+def test_axes_keep_exactly_those_components_of_the_same_gusts():
+    full = _run(seed=4, n=300)
+    for axes, kept in (("w", [2]), ("uv", [0, 1]), ("vu", [0, 1]), ("u", [0])):
+        turb = turbulence.DrydenTurbulence("moderate", np.random.default_rng(4), axes=axes)
+        masked = np.array([turb.step(V, H, DT) for _ in range(300)])
+        dropped = [i for i in range(3) if i not in kept]
+        np.testing.assert_array_equal(masked[:, kept], full[:, kept])
+        assert np.all(masked[:, dropped] == 0.0)
+        assert np.all(full[:, dropped] != 0.0)
+
+
+def test_bad_axes_are_refused_by_name():
+    for bad in ("", "x", "uu", "uvwz", None, 3):
+        with pytest.raises(ValueError, match="turbulence axes must be a non-empty subset of 'uvw'"):
+            turbulence.DrydenTurbulence("light", np.random.default_rng(0), axes=bad)

@@ -27,6 +27,10 @@ Frame ("turbulence axes"), right-handed: u along the horizontal direction of
 flight, v horizontal to the LEFT, w UP. MIL uses x forward, y right, z down, so v
 and w are sign-flipped w.r.t. MIL (statistics are symmetric, so this only
 matters for documentation).
+
+`axes` keeps only some components (e.g. "w": vertical gusts alone), to tell what each does to a
+landing. The filters and the noise draws run for all three, so for the same seed, airspeeds and
+heights the kept components are exactly those of the full turbulence.
 """
 import math
 
@@ -37,6 +41,7 @@ KT = 0.514444  # m/s per knot
 LEVELS = {"light": 15 * KT, "moderate": 30 * KT, "severe": 45 * KT}
 """Turbulence level -> W20, wind speed at 20 ft in m/s (15, 30, 45 kt)."""
 V_MIN = 1.0  # m/s, airspeed floor for the filter time constants
+AXES = "uvw"  # gust components: along the flight direction, lateral, vertical
 
 
 def wind_at_20_ft(level):
@@ -91,12 +96,15 @@ class DrydenTurbulence:
     Args:
         level: one of LEVELS ("light", "moderate", "severe"), or W20 in m/s.
         rng: numpy Generator, the only source of randomness.
+        axes: the components to keep, a non-empty subset of "uvw" (the others read 0).
     """
 
-    def __init__(self, level, rng):
+    def __init__(self, level, rng, axes=AXES):
         self.level = level
         self.w20 = wind_at_20_ft(level)
         self.rng = rng
+        self.axes = axes
+        self._mask = axes_mask(axes)
         self.reset()
 
     def reset(self):
@@ -126,7 +134,15 @@ class DrydenTurbulence:
         ug = su * math.sqrt(2.0 * lu / (math.pi * v)) * self._xu
         vg = sv * math.sqrt(lv / (math.pi * v)) * (s3 * self._xv[0] + (1 - s3) * self._xv[1])
         wg = sw * math.sqrt(lw / (math.pi * v)) * (s3 * self._xw[0] + (1 - s3) * self._xw[1])
-        return np.array([ug, -vg, -wg])  # MIL y-right/z-down -> y-left/z-up
+        return np.array([ug, -vg, -wg]) * self._mask  # MIL y-right/z-down -> y-left/z-up
+
+
+def axes_mask(axes):
+    """The 0/1 mask over (u, v, w) of an `axes` string such as "uw"; refuses anything else."""
+    if not isinstance(axes, str) or not axes or set(axes) - set(AXES) or len(set(axes)) != len(axes):
+        raise ValueError(f"turbulence axes must be a non-empty subset of {AXES!r} without repeats "
+                         f"(u along the flight direction, v lateral, w vertical), got {axes!r}")
+    return np.array([float(c in axes) for c in AXES])
 
 
 def parse_level(text):
