@@ -88,9 +88,13 @@ def test_summary_counts_why_episodes_did_not_land():
 def test_evaluate_bad_input_names_the_problem(tmp_path):
     for args, message in (((["--policy", "pilot"]), "valid: autopilot"),
                           (["--policy", str(tmp_path / "no.pt")], "no such file"),
-                          (["--json", str(tmp_path / "no" / "x.json")], "does not exist")):
+                          (["--json", str(tmp_path / "no" / "x.json")], "does not exist"),
+                          (["--turbulence_axes", "w", "--json", str(tmp_path / "w.json")], "needs a turbulence level"),
+                          (["--turbulence", "light", "--turbulence_axes", "z", "--json", str(tmp_path / "z.json")],
+                           "subset of 'uvw'")):
         result = _run("mjland.evaluate", "--episodes", "1", *args)
         assert result.returncode != 0 and message in result.stderr
+    assert not list(tmp_path.iterdir())   # nothing written for a refused evaluation
 
 
 def test_viewer_headless_points_to_replay():
