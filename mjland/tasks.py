@@ -169,8 +169,7 @@ class Landing(base.Task):
         self._image_pipeline = image_pipeline
         self._time_limit = time_limit
         self._control_timestep = control_timestep
-        turbulence.axes_mask(turbulence_axes)
-        if turbulence_axes != turbulence.AXES and turbulence_level is None:
+        if not turbulence.axes_mask(turbulence_axes).all() and turbulence_level is None:
             raise ValueError(f"turbulence_axes {turbulence_axes!r} needs a turbulence level (whose gusts to keep)")
         self._turbulence = (None if turbulence_level is None else
                             turbulence.DrydenTurbulence(turbulence_level, np.random.default_rng(), turbulence_axes))

@@ -103,7 +103,6 @@ class DrydenTurbulence:
         self.level = level
         self.w20 = wind_at_20_ft(level)
         self.rng = rng
-        self.axes = axes
         self._mask = axes_mask(axes)
         self.reset()
 
