@@ -1,4 +1,7 @@
-"""The scripted autopilot lands every paper case and most random starts (the landability proof)."""
+"""The scripted autopilot lands every paper case and most random starts (the landability proof).
+
+Its flights skip the image (`image_pipeline=None`, checked to fly the same at the end): the autopilot
+flies on the state, and rendering is most of a step."""
 
 import json
 import math
@@ -14,7 +17,7 @@ from mjland.evaluate import fly
 
 @pytest.mark.parametrize("task", ["land_case1", "land_case2", "land_case3"])
 def test_autopilot_lands_the_paper_cases(task):
-    env = mjland.load(task)
+    env = mjland.load(task, image_pipeline=None)
     outcome, episode_return = fly(env, mjland.load_policy("autopilot", env))
     assert outcome["terminated_by"] == "touchdown"
     assert outcome["landed"], outcome
@@ -24,7 +27,7 @@ def test_autopilot_lands_the_paper_cases(task):
 
 
 def test_autopilot_lands_90_percent_of_random_starts_near_the_centreline():
-    env = mjland.load("land_random", seed=0)
+    env = mjland.load("land_random", seed=0, image_pipeline=None)
     policy = mjland.load_policy("autopilot", env)
     outcomes = [fly(env, policy)[0] for _ in range(50)]
     assert np.mean([o["landed"] for o in outcomes]) >= 0.9
@@ -35,7 +38,7 @@ def test_autopilot_lands_90_percent_of_random_starts_near_the_centreline():
 
 def test_autopilot_needs_its_feedback():
     """Flying the autopilot's first command open-loop does not land: the feedback is doing the work."""
-    env = mjland.load("land_case2")
+    env = mjland.load("land_case2", image_pipeline=None)
     policy = mjland.load_policy("autopilot", env)
     first = policy(env.reset())
     timestep = env.reset()
@@ -66,7 +69,7 @@ def test_autopilot_intercept_stays_inside_the_yaw_border(bounded, monkeypatch):
     if not bounded:
         monkeypatch.setattr(Autopilot, "_course_limits", lambda self, airspeed: (-math.pi, math.pi))
         monkeypatch.setattr(Autopilot, "_heading_limits", lambda self: (-math.pi, math.pi))
-    env = _environment(Start((-12.1, -7.4, 12.9), math.radians(-14.8), 11.0), RANDOM_BORDERS)
+    env = _environment(Start((-12.1, -7.4, 12.9), math.radians(-14.8), 11.0), RANDOM_BORDERS, image_pipeline=None)
     outcome, _ = fly(env, mjland.load_policy("autopilot", env))
     if bounded:
         assert outcome["landed"], outcome
@@ -82,7 +85,8 @@ def test_gust_adjusted_approach_lands_more_in_light_turbulence():
     from mjland.sim import turbulence
 
     def landed(assumed_w20):
-        env = mjland.load("land_random", seed=0, state=True, weather=mjland.Weather(turbulence="light"))
+        env = mjland.load("land_random", seed=0, state=True, image_pipeline=None,
+                          weather=mjland.Weather(turbulence="light"))
         assert env.task.turbulence_w20 == pytest.approx(turbulence.LEVELS["light"])
         policy = Autopilot(env, assumed_w20=assumed_w20)
         return sum(fly(env, policy)[0]["landed"] for _ in range(30))
@@ -97,7 +101,7 @@ def test_assumed_gust_margin_flies_faster_in_calm_air_and_still_lands():
     from mjland.autopilot import Autopilot
 
     def touchdowns(assumed_w20):
-        env = mjland.load("land_random", seed=4, state=True)
+        env = mjland.load("land_random", seed=4, state=True, image_pipeline=None)
         pilot = Autopilot(env, assumed_w20=assumed_w20)
         return [fly(env, pilot)[0] for _ in range(8)]
 
@@ -111,7 +115,8 @@ def test_assumed_gust_margin_flies_faster_in_calm_air_and_still_lands():
 
 def test_autopilot_reads_each_episodes_turbulence_at_its_start():
     from mjland.autopilot import Autopilot
-    env = mjland.load("land_random", seed=5, state=True, weather=mjland.Weather(turbulence="moderate", fraction=0.5))
+    env = mjland.load("land_random", seed=5, state=True, image_pipeline=None,
+                      weather=mjland.Weather(turbulence="moderate", fraction=0.5))
     pilot, fixed = Autopilot(env), Autopilot(env, assumed_w20=0.0)
     seen = set()
     for _ in range(10):
@@ -132,7 +137,8 @@ def test_tighter_ground_l1_keeps_the_float_on_the_centreline_in_side_gusts(monke
     from mjland.autopilot import Autopilot
 
     def lateral_misses_and_landings():
-        env = mjland.load("land_random", seed=0, state=True, weather=mjland.Weather(turbulence="light"))
+        env = mjland.load("land_random", seed=0, state=True, image_pipeline=None,
+                          weather=mjland.Weather(turbulence="light"))
         pilot = Autopilot(env)
         outcomes = [fly(env, pilot)[0] for _ in range(60)]
         return sum("lateral" in (o["missed_limits"] or []) for o in outcomes), sum(o["landed"] for o in outcomes)
@@ -164,7 +170,7 @@ def test_crab_angle_is_asin_of_the_crosswind_over_the_airspeed(crosswind):
     -asin(v / V_air), V_air = sqrt(Vg^2 + v^2) (into the wind: right for air blowing to +y): there the
     rudder is neutral; with the nose on the runway heading it yaws into the wind by K_SIDESLIP x crab."""
     from mjland.autopilot import Autopilot
-    env = mjland.load("land_random", seed=0)
+    env = mjland.load("land_random", seed=0, image_pipeline=None)
     env.reset()
     pilot = Autopilot(env, wind=(0.0, crosswind, 0.0))
     ground_speed = 10.0
@@ -180,7 +186,7 @@ def test_decrab_starts_with_the_flare_and_stays():
     """Above FLARE_IDLE_HEIGHT on a shallow glide the nose keeps the 3 m/s crab (17 deg); once the flare has
     begun it is held within DECRAB_HEADING (5 deg) of the runway, for the rest of the episode."""
     from mjland.autopilot import Autopilot
-    env = mjland.load("land_random", seed=0)
+    env = mjland.load("land_random", seed=0, image_pipeline=None)
     env.reset()
     pilot = Autopilot(env, wind=(0.0, 3.0, 0.0))
     air_track = math.atan2(-3.0, 10.0)
@@ -216,7 +222,7 @@ def test_slip_side_force_and_bank_limit_against_hand_calculations():
 def test_autopilot_lands_case1_in_a_3_m_s_crosswind_from_either_side(crosswind):
     """The crab alone (17 deg) would cross case 1's 15 deg yaw border: the nose stops inside it and the rest
     is slipped; the flare decrabs to 5 deg and the touchdown lands within every limit."""
-    env = mjland.load("land_case1", state=True, weather=mjland.Weather(wind=(0.0, crosswind, 0.0)))
+    env = mjland.load("land_case1", state=True, image_pipeline=None, weather=mjland.Weather(wind=(0.0, crosswind, 0.0)))
     outcome, _ = fly(env, mjland.load_policy("autopilot", env))
     assert outcome["landed"], outcome
     assert outcome["heading_error_deg"] < 10.0 and outcome["lateral_error"] < 0.5
@@ -229,7 +235,8 @@ def test_autopilot_lands_a_random_start_in_crosswind_that_the_wind_blind_law_mis
     from mjland.autopilot import Autopilot
 
     def outcome(told_wind):
-        env = mjland.load("land_random", seed=3, state=True, weather=mjland.Weather(wind=(0.0, 2.0, 0.0)))
+        env = mjland.load("land_random", seed=3, state=True, image_pipeline=None,
+                          weather=mjland.Weather(wind=(0.0, 2.0, 0.0)))
         return fly(env, Autopilot(env, wind=told_wind))[0]
 
     told, blind = outcome(None), outcome((0.0, 0.0, 0.0))

@@ -404,7 +404,8 @@ def test_without_resume_files_the_run_keeps_only_record_metrics_and_policies(tmp
 
 def test_the_printed_disk_estimate_matches_the_run_directory(tmp_path):
     out = io.StringIO()
-    settings, config = _settings(steps=1500, eval_every=1500, checkpoint_every=1500), _config()
+    # 1,500 steps: the replay must dominate the directory as in a real run; the size needs no updates.
+    settings, config = _settings(steps=1500, eval_every=1500, checkpoint_every=1500), _config(update_every=1000)
     run = trainer.train(settings, config, str(tmp_path / "run"), progress=Progress(1500, stream=out, interactive=False))
     printed = next(line for line in out.getvalue().splitlines() if "will hold about" in line)
     estimate = trainer.expected_size_bytes(settings, config, run.agent)
