@@ -21,8 +21,8 @@ import dataclasses
 import math
 
 import numpy as np
+from dm_control import mujoco as dm_mujoco
 from dm_control.rl import control
-from dm_control.suite import base
 from dm_control.utils import containers
 from dm_env import specs
 
@@ -129,7 +129,7 @@ def sample_random_start(rng: np.random.Generator) -> Start:
                  math.radians(rng.uniform(*r["heading_deg"])), speed)
 
 
-class Landing(base.Task):
+class Landing(control.Task):
     """Land on the runway centreline from a start, seeing only the onboard camera."""
 
     # Reward, equation (1) (see the module docstring).
@@ -164,7 +164,6 @@ class Landing(base.Task):
             `looks.TRAINING` draw every episode; a held-out or parameterised look name ('dusk',
             'gain=0.7'); a `looks.Look` or a `looks.LookRanges`. Needs `looks.scene_physics()`.
         """
-        super().__init__(random=seed)
         if not isinstance(weather, Weather):
             raise ValueError(f"weather must be a mjland.Weather, got {weather!r}")
         if perturbation is not None and not isinstance(perturbation, Perturbation):
@@ -244,7 +243,9 @@ class Landing(base.Task):
             self._looks.start_episode(physics, self._looks_rng)
         self._ended_by = None
         self.outcome = None
-        super().initialize_episode(physics)
+
+    def action_spec(self, physics):
+        return dm_mujoco.action_spec(physics)
 
     def before_step(self, action, physics):
         action = np.asarray(action, dtype=float)

@@ -198,12 +198,12 @@ def test_expert_labels_are_the_cloning_target_of_every_sample():
     cloned, relabelled = DDPG(config, SPEC, 21, seed=0), DDPG(dataclasses.replace(config, bc_weight=50.0), SPEC, 21,
                                                              seed=0)
     before = distance(cloned)
-    for _ in range(300):
+    for _ in range(100):
         cloned.behaviour_cloning_update(batch)
         relabelled.update(batch)
     assert distance(cloned) < 0.1 * before and distance(relabelled) < 0.3 * before
     plain = DDPG(dataclasses.replace(config, expert_labels=False), SPEC, 21, seed=0)
-    for _ in range(300):
+    for _ in range(100):
         plain.behaviour_cloning_update(batch)   # the executed actions instead: further from the labels
     assert distance(plain) > 3 * distance(cloned)
 

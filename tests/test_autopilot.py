@@ -143,7 +143,7 @@ def test_tighter_ground_l1_keeps_the_float_on_the_centreline_in_side_gusts(monke
         outcomes = [fly(env, pilot)[0] for _ in range(60)]
         return sum("lateral" in (o["missed_limits"] or []) for o in outcomes), sum(o["landed"] for o in outcomes)
 
-    tight = lateral_misses_and_landings()   # measured: 4 lateral misses, 51 landed; with one L1 11 and 36
+    tight = lateral_misses_and_landings()   # measured: 3 lateral misses, 52 landed; with one L1 11 and 36
     monkeypatch.setattr(Autopilot, "GROUND_L1", Autopilot.L1)
     one_l1 = lateral_misses_and_landings()
     assert tight[0] + 4 <= one_l1[0] and tight[1] > one_l1[1], (tight, one_l1)

@@ -65,7 +65,7 @@ def test_a_velocity_dependent_command_is_explained_only_with_velocity():
         vy, z = state[4], state[2]
         aileron, elevator = 0.3 * np.tanh(vy), 0.3 * np.tanh(z)
         return [aileron, -aileron, elevator, 0.0, 0.35, 0.5]
-    rows = imitation.imitation_gap(_replay(label_of), updates=1500)
+    rows = imitation.imitation_gap(_replay(label_of), updates=300)
     aileron, elevator = imitation.COMMANDS.index("left_aileron"), imitation.COMMANDS.index("elevator")
     assert rows[POSITION_ONLY][aileron] < 0.1          # velocity is not in the subset
     assert rows[POSITION_ONLY][elevator] > 0.9         # height is

@@ -89,6 +89,7 @@ def resumed_sweep(tmp_path_factory):
     return dict(state, out=out, trials=trials)
 
 
+@pytest.mark.xdist_group("sweep")   # one worker flies the sweep fixture once (pytest -n)
 def test_a_sweep_trains_each_trial_in_its_run_directory(resumed_sweep):
     out, trials = resumed_sweep["out"], resumed_sweep["trials"]
     names = [t.name for t in trials]
@@ -126,6 +127,7 @@ def test_a_sweep_trains_each_trial_in_its_run_directory(resumed_sweep):
     assert json.loads((out / "sweep.json").read_text()) == report
 
 
+@pytest.mark.xdist_group("sweep")   # one worker flies the sweep fixture once (pytest -n)
 def test_a_killed_sweep_resumes_without_rerunning_its_finished_trial(resumed_sweep):
     killed, done = resumed_sweep["victim"], resumed_sweep["done"]
     assert list(resumed_sweep["failed"]) == [os.path.basename(killed)] and not resumed_sweep["victim_finished"]
