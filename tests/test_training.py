@@ -600,7 +600,7 @@ def test_a_run_with_random_looks_trains_in_new_looks_and_validates_in_the_same_o
     assert run.validation_env.task.look == last_look
     record = json.load(open(tmp_path / "run" / "flags.json"))
     assert record["settings"]["look"] == "random"
-    spec = workers.WorkerSpec("land_case1", 3, trainer.CALM, False, False, look="random")
+    spec = workers.WorkerSpec("land_case1", 3, mjland.Weather(), False, False, look="random")
     worker = workers._Episodes(spec)
     worker.begin()
     assert worker.env.task.look is not None   # env workers fly the run's looks too

@@ -10,6 +10,9 @@ __all__ = ["RunSettings", "TrainingDiverged", "train"]
 
 
 def __getattr__(name):
+    if name == "RunSettings":
+        from mjland.training.settings import RunSettings
+        return RunSettings
     if name in __all__:
         from mjland.training import trainer
         return getattr(trainer, name)

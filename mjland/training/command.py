@@ -13,7 +13,7 @@ from absl import flags
 import mjland
 from mjland import cli
 from mjland.agent.config import DEFAULT_PRESET, PRESETS, CHOICES, Config, preset
-from mjland.training.trainer import RunSettings, TrainingDiverged, result_summary, train
+from mjland.training.settings import RunSettings
 from mjland.weather import parse_turbulence
 
 DIVERGED_STATUS = 1
@@ -106,6 +106,7 @@ def main(argv):
     settings = settings_from_flags(values)
     config = preset(values.agent, **agent_overrides(values))
     logdir = values.logdir or os.path.join("runs", f"{settings.task}-{settings.agent}-seed{settings.seed}")
+    from mjland.training.trainer import TrainingDiverged, result_summary, train   # torch: after the flags
     try:
         trainer = train(settings, config, logdir, values.resume)
     except TrainingDiverged as error:
