@@ -1,9 +1,11 @@
-"""Training runs: the loop (`trainer`), the run directory (`rundir`), progress output and the command.
+"""Training runs: the settings (`settings`), the loop (`trainer`), the run directory (`rundir`), progress
+output and the command.
 
     python train.py --task land_case1          # or: python -m mjland.training --task land_case1
 
-The names below load `trainer` (and torch) when first used, so that an env worker process, which
-imports `mjland.training.workers`, starts without torch.
+The names below load their module when first used (`train` and `TrainingDiverged` bring torch), so that
+an env worker process, which imports `mjland.training.workers`, and the command's flag checks start
+without torch.
 """
 
 __all__ = ["RunSettings", "TrainingDiverged", "train"]
