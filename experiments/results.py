@@ -30,7 +30,7 @@ from mjland import evaluate as evaluation
 from mjland.agent.checkpoint import load_policy_file
 from mjland.agent.config import from_saved, preset
 from mjland.files import atomic_write, atomic_write_json, read_json
-from mjland.training.trainer import RunSettings
+from mjland.training.settings import RunSettings
 from mjland.weather import Weather
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -687,10 +687,11 @@ def train_round(num_envs: int, steps: int, threads: int, seed: int, workdir: str
     steps these rates were measured over)."""
     from mjland.agent.config import preset
     from mjland.training import trainer
+    from mjland.training.settings import RunSettings
     config = preset(COLLECT_PRESET, demo_episodes=0, bc_pretrain_updates=0, dagger_iterations=0)
-    settings = trainer.RunSettings(task=TASK, agent=COLLECT_PRESET, steps=steps, seed=seed, threads=threads,
-                                   eval_every=10 * steps, eval_episodes=1, checkpoint_every=10 * steps,
-                                   resume_files=False, num_envs=num_envs)
+    settings = RunSettings(task=TASK, agent=COLLECT_PRESET, steps=steps, seed=seed, threads=threads,
+                           eval_every=10 * steps, eval_episodes=1, checkpoint_every=10 * steps,
+                           resume_files=False, num_envs=num_envs)
     clock = episode_clock()
     run = trainer.train(settings, config, os.path.join(workdir, f"n{num_envs}-seed{seed}"), progress=clock)
     return (run, *clock.rates())

@@ -21,6 +21,7 @@ from mjland.autopilot import Autopilot
 from mjland.tasks import STATE_SIZE
 from mjland.training import command, rundir, trainer, workers
 from mjland.training.progress import Progress
+from mjland.training.settings import RunSettings
 
 TINY = dict(conv_channels=(4, 4, 4), downsample=2, actor_hidden=(32,), critic_hidden=(32,), batch_size=16,
             replay_capacity=2_000)
@@ -28,8 +29,8 @@ SPEC_MIN, SPEC_MAX = np.array([-0.35] * 5 + [0.0]), np.array([0.35] * 5 + [1.0])
 
 
 def _settings(**overrides):
-    return trainer.RunSettings(**dict(dict(task="land_case1", agent="fast", steps=120, eval_every=60,
-                                           eval_episodes=1, checkpoint_every=60, perturb=False), **overrides))
+    return RunSettings(**dict(dict(task="land_case1", agent="fast", steps=120, eval_every=60,
+                                   eval_episodes=1, checkpoint_every=60, perturb=False), **overrides))
 
 
 def _config(**overrides):

@@ -13,7 +13,7 @@ import pytest
 
 from experiments import results
 from mjland.agent.config import preset
-from mjland.training.trainer import RunSettings
+from mjland.training.settings import RunSettings
 from mjland.weather import Weather
 
 

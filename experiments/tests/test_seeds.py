@@ -11,6 +11,7 @@ from experiments import seeds
 from mjland import evaluate as evaluation
 from mjland.agent.config import preset
 from mjland.training import trainer
+from mjland.training.settings import RunSettings
 from mjland.training.progress import Progress
 
 TINY = dict(conv_channels=(4, 4, 4), downsample=2, actor_hidden=(16,), critic_hidden=(16,), batch_size=8,
@@ -22,8 +23,8 @@ def two_seeds(tmp_path_factory):
     """Two short land_case1 runs (seeds 0 and 1) in one directory."""
     root = tmp_path_factory.mktemp("seeds")
     for seed in (0, 1):
-        settings = trainer.RunSettings(task="land_case1", agent="paper", seed=seed, steps=120, eval_every=60,
-                                       eval_episodes=1, checkpoint_every=120, resume_files=False)
+        settings = RunSettings(task="land_case1", agent="paper", seed=seed, steps=120, eval_every=60,
+                               eval_episodes=1, checkpoint_every=120, resume_files=False)
         trainer.train(settings, preset("paper", **TINY), str(root / f"land_case1-paper-seed{seed}"),
                       progress=Progress(1, stream=io.StringIO(), interactive=False))
     return root
