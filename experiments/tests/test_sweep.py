@@ -69,8 +69,8 @@ def resumed_sweep(tmp_path_factory):
     trials = trials_of(argv)
     done, victim = (str(out / t.name) for t in trials)
     # Ray starts its workers at nice 15: beside the other test worker (pytest -n) they would barely run.
-    niceness = os.environ.get("RAY_worker_niceness")
-    os.environ["RAY_worker_niceness"] = "0"
+    environment = pytest.MonkeyPatch()
+    environment.setenv("RAY_worker_niceness", "0")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         killed = {}
@@ -89,10 +89,7 @@ def resumed_sweep(tmp_path_factory):
         state["second"] = sweep.run_sweep(trials_of(argv), str(out))   # the same command again
     finally:
         ray.shutdown()
-        if niceness is None:
-            os.environ.pop("RAY_worker_niceness")
-        else:
-            os.environ["RAY_worker_niceness"] = niceness
+        environment.undo()
     return dict(state, out=out, trials=trials)
 
 

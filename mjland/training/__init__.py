@@ -8,14 +8,13 @@ an env worker process, which imports `mjland.training.workers`, and the command'
 without torch.
 """
 
-__all__ = ["RunSettings", "TrainingDiverged", "train"]
+import importlib
+
+_MODULES = {"RunSettings": "settings", "TrainingDiverged": "trainer", "train": "trainer"}
+__all__ = list(_MODULES)
 
 
 def __getattr__(name):
-    if name == "RunSettings":
-        from mjland.training.settings import RunSettings
-        return RunSettings
-    if name in __all__:
-        from mjland.training import trainer
-        return getattr(trainer, name)
+    if name in _MODULES:
+        return getattr(importlib.import_module(f"mjland.training.{_MODULES[name]}"), name)
     raise AttributeError(f"module 'mjland.training' has no attribute {name!r}")
