@@ -118,10 +118,17 @@ def actor_predictions(policy_path: str, replay: ImageReplay, slots, minimum, max
                       batch: int = 512) -> np.ndarray:
     """The noise-free commands (N, 6) of a policy.pt's actor for the frames at `slots`."""
     actor, policy = load_actor(policy_path, minimum, maximum)
-    stack = policy["config"].frame_stack
+    config = policy["config"]
+    if config.actor_sensors and not replay.sensor_dim:
+        raise ValueError(f"{policy_path}: this actor reads the onboard sensors, but the replay holds none: "
+                         "it must come from a run whose actor reads them")
+
+    def commands(chunk):
+        images, sensors = replay.observations(chunk, config.frame_stack, config.history_stride)
+        inputs = [torch.as_tensor(images)] + ([torch.as_tensor(sensors)] if config.actor_sensors else [])
+        return actor(*inputs).numpy()
     with torch.no_grad():
-        return np.concatenate([actor(torch.as_tensor(replay.images(slots[i:i + batch], stack))).numpy()
-                               for i in range(0, len(slots), batch)])
+        return np.concatenate([commands(slots[i:i + batch]) for i in range(0, len(slots), batch)])
 
 
 def imitation_gap(replay: ImageReplay, policies=(), updates: int = 6000) -> dict:

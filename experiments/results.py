@@ -340,9 +340,10 @@ def landings_gif(path: str, seed: int = REPORT_SEED) -> int:
     import mjland
     from PIL import Image, ImageDraw
     from mjland import video
+    from mjland.policies import observations
     tiles = []
     for task in [t for t in TASKS if os.path.exists(policy_path(t))]:
-        env = mjland.load(task, seed=seed)
+        env = mjland.load(task, seed=seed, **observations(policy_path(task)))
         policy = mjland.load_policy(policy_path(task), env)
         first = None
         for start in range(1 if task in PAPER else GIF_TRIES):

@@ -53,10 +53,11 @@ def evaluate_policy(task: str, policy_spec: str, episodes: int, seed: int = 0, w
       on_episode: called with (outcome, return) after each episode.
     """
     import mjland
+    from mjland.policies import observations
     from mjland.tasks import PERTURBATION
     autopilot = policy_spec == "autopilot"   # flies on the state alone: no image to render
-    env = mjland.load(task, seed=seed, state=autopilot, image_pipeline=None if autopilot else "direct",
-                      weather=weather, perturbation=PERTURBATION if perturb else None, look=look)
+    env = mjland.load(task, seed=seed, image_pipeline=None if autopilot else "direct", weather=weather,
+                      perturbation=PERTURBATION if perturb else None, look=look, **observations(policy_spec))
     policy = mjland.load_policy(policy_spec, env, seed=seed)
     outcomes, returns = [], []
     for _ in range(episodes):

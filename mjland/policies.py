@@ -13,8 +13,10 @@ def load_policy(spec: str, env, seed: int = 0):
     Args:
       spec: 'autopilot' (the scripted state-feedback controller of `mjland.autopilot`), 'zero' (every
         command 0: surfaces neutral, engine off), 'random' (uniform within the action bounds), or the
-        path of a `policy.pt` written by `train.py` (an image-only actor).
-      env: the environment the policy will fly (a `mjland.load` environment).
+        path of a `policy.pt` written by `train.py` (an actor on the camera images, and on the onboard
+        sensors when its preset reads them).
+      env: the environment the policy will fly (a `mjland.load` environment with what the policy
+        reads: `observations(spec)`).
       seed: seeds the 'random' policy.
     """
     spec_bounds = env.action_spec()
@@ -30,3 +32,12 @@ def load_policy(spec: str, env, seed: int = 0):
         from mjland.agent.policy import ActorPolicy
         return ActorPolicy(spec, env)
     raise ValueError(f"Unknown policy {spec!r}; valid: {', '.join(POLICIES)} or the path of a policy.pt")
+
+
+def observations(spec: str) -> dict:
+    """The `mjland.load` options of what the policy `spec` reads beside the image: the autopilot the
+    state, an actor whose preset reads the onboard sensors those (its policy file says so)."""
+    if spec.endswith(".pt") or os.path.sep in spec:
+        from mjland.agent.checkpoint import load_policy_file
+        return dict(sensors=load_policy_file(spec)["config"].actor_sensors)
+    return dict(state=spec == "autopilot")

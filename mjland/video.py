@@ -175,10 +175,11 @@ def make_video(task: str, policy_spec: str, out: str, seed: int = 0, gif: bool =
       **options: options of `mjland.load` (e.g. weather).
     """
     import mjland
+    from mjland.policies import observations
     check_writable_file(out, "--out")
     if not out.endswith(".mp4"):
         raise ValueError(f"--out {out}: the video must be an .mp4 file")
-    env = mjland.load(task, seed=seed, state=policy_spec == "autopilot", **options)
+    env = mjland.load(task, seed=seed, **observations(policy_spec), **options)
     trajectory = record(env, mjland.load_policy(policy_spec, env, seed=seed))
     stem = os.path.splitext(out)[0]
     count = write_video(env, trajectory, out, gif)

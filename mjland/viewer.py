@@ -31,8 +31,8 @@ def main(argv):
     os.environ.setdefault("MUJOCO_GL", "glfw")   # the viewer draws in a window
     import mjland
     from dm_control import viewer
-    env = mjland.load(options.task, seed=options.seed, state=options.policy == "autopilot",
-                      weather=weather)
+    from mjland.policies import observations
+    env = mjland.load(options.task, seed=options.seed, weather=weather, **observations(options.policy))
     viewer.launch(env, policy=mjland.load_policy(options.policy, env, seed=options.seed))
     return 0
 

@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import dm_env
 import numpy as np
 import pytest
 import torch
@@ -10,6 +11,7 @@ from dm_env import specs
 from mjland.agent import checkpoint as ckpt
 from mjland.agent.config import preset
 from mjland.agent.ddpg import DDPG, soft_update
+from mjland.agent.history import History
 from mjland.agent.networks import Actor, ConvEncoder, ImageCritic
 from mjland.agent.noise import OrnsteinUhlenbeck
 
@@ -82,7 +84,8 @@ def test_terminal_cuts_the_bootstrap_and_truncation_keeps_it(name):
     target = agent.td_target(t).numpy()
     np.testing.assert_allclose(target[:4], batch["reward"][:4])            # terminal: reward only
     with torch.no_grad():                                                 # others: r + discount * Q'
-        next_q = agent.critic_targets[0](agent._critic_input(t, next_=True), agent.actor_target(t["next_image"]))
+        next_action = agent.actor_target(*agent._observation(t, "next_"))
+        next_q = agent._q_values(agent.critic_targets[:1], t, next_action, "next_")[0]
     if agent.config.target_noise == 0:
         np.testing.assert_allclose(target[4:], batch["reward"][4:] + batch["discount"][4:] * next_q.numpy()[4:],
                                    rtol=1e-5)
@@ -138,6 +141,76 @@ def test_ddpg_learns_a_one_step_image_task():
     trained = _bar_return(agent, held_out)
     assert trained > untrained + 0.2
     assert trained > -0.1
+
+
+def test_a_history_keeps_every_strideth_observation_and_restarts_with_each_episode():
+    """The last 3 observations 2 steps apart, oldest first; the first one stands in for those before
+    an episode's start, also after a restart."""
+    def observation(step):
+        return {"image": np.full((2, 2, 1), step, np.uint8), "sensors": np.full(7, step, np.float32)}
+    history = History(3, stride=2, sensors=True)
+    seen = [history(dm_env.restart(observation(0)))]
+    seen += [history(dm_env.transition(0.0, observation(step))) for step in range(1, 6)]
+    for step, (images, sensors) in enumerate(seen):
+        expected = [max(step - 4, 0), max(step - 2, 0), step]
+        assert list(images[0, 0]) == expected and images.shape == (2, 2, 3)
+        np.testing.assert_array_equal(sensors, np.repeat(expected, 7))
+    images, _ = history(dm_env.restart(observation(9)))
+    assert list(images[0, 0]) == [9, 9, 9]
+    image_only = History(2)
+    assert image_only(dm_env.restart(observation(1)))[1] is None
+    with pytest.raises(ValueError, match="sensors=True"):
+        history(dm_env.restart({"image": observation(0)["image"]}))
+
+
+def _sensor_task(rng, size):
+    """Images of pure noise and sensor readings whose first gyro reading sets the commanded aileron."""
+    sensors = rng.standard_normal((size, 14)).astype(np.float32)
+    actions = np.zeros((size, 6), np.float32)
+    actions[:, 0] = 0.3 * np.tanh(sensors[:, 0])
+    return dict(image=rng.integers(0, 256, (size, 128, 128, 2), dtype=np.uint8), sensors=sensors, action=actions)
+
+
+def test_an_actor_that_reads_the_sensors_learns_what_only_they_show():
+    """Behaviour cloning of a command that follows a sensor reading, on images that carry nothing:
+    the actor that reads the sensors learns it; the image-only actor, trained the same way, cannot."""
+    config = preset("fast", **dict(TINY, lr_actor=3e-3, frame_stack=2, history_stride=3))
+    rng = np.random.default_rng(0)
+    train, held_out = _sensor_task(rng, 32), _sensor_task(rng, 64)
+
+    def error(agent):
+        actions = np.array([agent.act(image, explore=False, sensors=sensors if agent.config.actor_sensors else None)
+                            for image, sensors in zip(held_out["image"], held_out["sensors"])])
+        return float(np.mean((actions[:, 0] - held_out["action"][:, 0]) ** 2))
+    with_sensors = DDPG(dataclasses.replace(config, actor_sensors=True), SPEC, 21, seed=0)
+    image_only = DDPG(config, SPEC, 21, seed=0)
+    untrained = error(with_sensors)
+    for _ in range(100):   # errors then: 0.0024 with the sensors, 0.044 image-only, 0.043 untrained
+        with_sensors.behaviour_cloning_update(train)
+        image_only.behaviour_cloning_update({k: v for k, v in train.items() if k != "sensors"})
+    assert error(with_sensors) < 0.2 * untrained
+    assert error(image_only) > 3 * error(with_sensors)
+    with pytest.raises(ValueError, match="reads the onboard sensors"):
+        with_sensors.act(held_out["image"][0], explore=False)
+
+
+@pytest.mark.parametrize("name", ["paper", "sensors"])
+def test_updates_with_sensor_histories_reach_every_network(name):
+    """A critic step and an actor step on a batch with sensor histories change the actor's weights on
+    the sensors; the paper's image critic reads them too."""
+    agent = DDPG(preset(name, **dict(TINY, policy_delay=1, frame_stack=2, actor_sensors=True)), SPEC, 21)
+    rng = np.random.default_rng(2)
+    batch = dict(_batch(rng), image=rng.integers(0, 256, (8, 128, 128, 2), dtype=np.uint8),
+                 next_image=rng.integers(0, 256, (8, 128, 128, 2), dtype=np.uint8),
+                 sensors=rng.standard_normal((8, 14)).astype(np.float32),
+                 next_sensors=rng.standard_normal((8, 14)).astype(np.float32), label=np.zeros((8, 6), np.float32))
+    first_layer = agent.actor.head[0].weight.detach().clone()
+    metrics = agent.update(batch)
+    assert all(np.isfinite(v) for v in metrics.values()) and "actor_loss" in metrics
+    sensor_columns = slice(agent.actor.encoder.out_features, None)
+    assert not torch.equal(first_layer[:, sensor_columns], agent.actor.head[0].weight[:, sensor_columns])
+    if name == "paper":
+        assert agent.critics[0].sensors is not None
 
 
 def test_random_shift_moves_images_by_at_most_pad_pixels():
@@ -243,6 +316,9 @@ def test_saved_configs_must_match_the_agent_options_exactly():
     del missing["tau"]
     with pytest.raises(ValueError, match=r"missing \['tau'\]"):
         from_saved(missing)
+    # Files written before the history stride and the sensor actor existed read as what they were.
+    older = {k: v for k, v in saved.items() if k not in ("history_stride", "actor_sensors")}
+    assert from_saved(older) == preset("fast")
     with pytest.raises(ValueError, match="agent option tau must be a float, got 'fast'"):
         from_saved(dict(saved, tau="fast"))
 

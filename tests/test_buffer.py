@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mjland.agent import buffer as buffer_module
-from mjland.agent.frames import FrameStack
+from mjland.agent.history import History
 from mjland.agent.buffer import ImageReplay
 
 SHAPE = (4, 4, 1)
@@ -297,42 +297,85 @@ def test_files_of_another_format_version_are_refused_by_name(tmp_path):
                 pos=np.array(buffer._pos), open=np.array(buffer._open), size=np.array(buffer._size))
     with open(path, "wb") as f:
         np.savez(f, **meta, **arrays)
-    with pytest.raises(ValueError, match=r"v1.npz.*version 1 .*this mjland reads version 2"):
+    with pytest.raises(ValueError, match=r"v1.npz.*version 1 .*this mjland reads versions \(2, 3\)"):
         ImageReplay.load(path)
 
 
-@pytest.mark.parametrize("capacity", [60, 23])   # 23: the ring has overwritten the start of episode 0
-def test_frame_stacks_stay_in_their_episode_and_match_acting(capacity):
-    """Each stacked image holds its frame and the k - 1 before it in its episode, the first frame kept
-    standing in for earlier ones, exactly as FrameStack builds them while acting."""
-    buffer = ImageReplay(capacity, image_shape=SHAPE, action_dim=1)
-    stacks = {}
+def test_a_version_2_file_from_before_the_sensors_loads_without_them(tmp_path):
+    """Runs checkpointed before the sensors were stored resume: their replays read as sensor_dim 0."""
+    buffer = _filled(25, 6)
+    path = str(tmp_path / "v2.npz")
+    arrays = {name: getattr(buffer, "_" + name)[:buffer._size] for name in buffer_module._RING_FIELDS
+              if name != "sensors"}
+    meta = dict(magic=np.array(buffer_module._MAGIC), version=np.array(2), capacity=np.array(25),
+                image_shape=np.array(SHAPE), action_dim=np.array(1), state_dim=np.array(2), label_dim=np.array(0),
+                pos=np.array(buffer._pos), open=np.array(buffer._open), size=np.array(buffer._size))
+    with open(path, "wb") as f:
+        np.savez(f, **meta, **arrays)
+    loaded = ImageReplay.load(path)
+    assert loaded.sensor_dim == 0
+    _assert_same_batches(buffer.sample(16, np.random.default_rng(1)), loaded.sample(16, np.random.default_rng(1)))
+
+
+@pytest.mark.parametrize("capacity, stride", [(60, 1), (23, 1), (60, 3), (23, 3)])   # 23: the ring has
+def test_histories_stay_in_their_episode_and_match_acting(capacity, stride):        # overwritten episode 0's start
+    """Each stacked image holds its frame and the k - 1 frames `stride` steps apart before it in its
+    episode, the first frame kept standing in for earlier ones, and the sensor readings are stacked
+    with them, exactly as `History` builds them while acting."""
+    buffer = ImageReplay(capacity, image_shape=SHAPE, action_dim=1, sensor_dim=2)
+    acted = {}
+
+    def reading(episode, step):
+        return np.array([episode, step], np.float32)
     for episode, length in enumerate([4, 7, 2, 9]):
-        frames = FrameStack(3)
-        timestep = dm_env.restart({"image": _frame(episode, 0)})
-        stacks[(episode, 0)] = frames(timestep)
-        buffer.add_first(_frame(episode, 0))
+        history = History(3, stride, sensors=True)
+        timestep = dm_env.restart({"image": _frame(episode, 0), "sensors": reading(episode, 0)})
+        acted[(episode, 0)] = history(timestep)
+        buffer.add_first(_frame(episode, 0), sensors=reading(episode, 0))
         for step in range(1, length + 1):
-            timestep = dm_env.transition(0.0, {"image": _frame(episode, step)})
-            stacks[(episode, step)] = frames(timestep)
-            buffer.add([0.0], 0.0, 1.0, _frame(episode, step))
+            timestep = dm_env.transition(0.0, {"image": _frame(episode, step), "sensors": reading(episode, step)})
+            acted[(episode, step)] = history(timestep)
+            buffer.add([0.0], 0.0, 1.0, _frame(episode, step), next_sensors=reading(episode, step))
     kept_episodes, kept_steps = _tags(buffer._frame)
     first_kept = {e: min(s for ke, s in zip(kept_episodes, kept_steps) if ke == e) for e in set(kept_episodes)}
-    batch = buffer.sample(200, np.random.default_rng(3), n_step=2, frame_stack=3)
-    for key in ("image", "next_image"):
-        assert batch[key].shape == (200, 4, 4, 3)
-        for stack in batch[key]:
+    batch = buffer.sample(200, np.random.default_rng(3), n_step=2, frame_stack=3, stride=stride)
+    for prefix in ("", "next_"):
+        images, sensors = batch[prefix + "image"], batch[prefix + "sensors"]
+        assert images.shape == (200, 4, 4, 3) and sensors.shape == (200, 6)
+        for stack, readings in zip(images, sensors):
             episodes, steps = _tags(np.moveaxis(stack, -1, 0)[..., None])
             episode, step, first = episodes[-1], steps[-1], first_kept[episodes[-1]]
             assert list(episodes) == [episode] * 3
-            assert list(steps) == [max(step - 2, first), max(step - 1, first), step]
-            if first == 0:   # the whole episode is kept: the stack it was acted on
-                np.testing.assert_array_equal(stack, stacks[(episode, step)])
+            assert list(steps) == [max(step - 2 * stride, first), max(step - stride, first), step]
+            np.testing.assert_array_equal(readings, np.stack([episodes, steps], 1).reshape(-1))
+            if first == 0:   # the whole episode is kept: the history it was acted on
+                np.testing.assert_array_equal(stack, acted[(episode, step)][0])
+                np.testing.assert_array_equal(readings, acted[(episode, step)][1])
     assert capacity == 60 or first_kept[0] > 0
 
 
+def test_sensor_readings_are_checked_and_saved(tmp_path):
+    buffer = ImageReplay(20, image_shape=SHAPE, action_dim=1, sensor_dim=7)
+    with pytest.raises(ValueError, match=r"sensors of shape \(7,\)"):
+        buffer.add_first(_frame(0, 0))
+    buffer.add_first(_frame(0, 0), sensors=np.zeros(7))
+    with pytest.raises(ValueError, match="sensors must be finite"):
+        buffer.add([0.0], 0.0, 1.0, _frame(0, 1), next_sensors=np.full(7, np.nan))
+    for step in range(1, 6):
+        buffer.add([0.0], 0.0, 1.0, _frame(0, step), next_sensors=np.full(7, step))
+    path = str(tmp_path / "sensors.npz")
+    buffer.save(path)
+    loaded = ImageReplay.load(path)
+    assert loaded.sensor_dim == 7
+    _assert_same_batches(buffer.sample(16, np.random.default_rng(1), frame_stack=2),
+                         loaded.sample(16, np.random.default_rng(1), frame_stack=2))
+    assert ImageReplay.required_bytes(1, SHAPE, 1, sensor_dim=7) == ImageReplay.required_bytes(1, SHAPE, 1) + 28
+    with pytest.raises(ValueError, match="stores no sensors"):
+        ImageReplay(5, image_shape=SHAPE, action_dim=1).add_first(_frame(0, 0), sensors=np.zeros(7))
+
+
 def test_reading_by_slot_gives_what_sample_gives():
-    """valid_slots, images, states and labels read the transitions sample() draws from, slot by slot,
+    """valid_slots, observations, states and labels read the transitions sample() draws from, slot by slot,
     and the arrays they return cannot write into the buffer."""
     buffer = ImageReplay(30, image_shape=SHAPE, action_dim=1, state_dim=2, label_dim=1)
     for episode, length in enumerate([5, 8]):
@@ -343,7 +386,7 @@ def test_reading_by_slot_gives_what_sample_gives():
     assert len(slots) == len(buffer) == 13
     np.testing.assert_array_equal(buffer.labels()[slots, 0], [1, 2, 3, 4, 5, 11, 12, 13, 14, 15, 16, 17, 18])
     np.testing.assert_array_equal(buffer.states()[slots], [[e, s] for e, n in ((0, 5), (1, 8)) for s in range(n)])
-    episodes, steps = _tags(np.moveaxis(buffer.images(slots[[1, 5]], frame_stack=3), -1, 1).reshape(-1, *SHAPE))
+    episodes, steps = _tags(np.moveaxis(buffer.observations(slots[[1, 5]], frame_stack=3)[0], -1, 1).reshape(-1, *SHAPE))
     assert list(episodes) == [0, 0, 0, 1, 1, 1] and list(steps) == [0, 0, 1, 0, 0, 0]
     for view in (buffer.states(), buffer.labels()):
         with pytest.raises(ValueError):

@@ -224,7 +224,7 @@ def test_nan_stops_training_with_an_accurate_note_on_the_checkpoint(tmp_path, mo
     with pytest.raises(trainer.TrainingDiverged, match="non-finite behaviour_cloning_loss .* no checkpoint was written"):
         _train(_settings(steps=60), _config(), tmp_path / "cloning")
     monkeypatch.undo()
-    monkeypatch.setattr(DDPG, "act", lambda self, observation, explore: np.full(6, np.nan, np.float32))
+    monkeypatch.setattr(DDPG, "act", lambda self, image, explore, sensors=None: np.full(6, np.nan, np.float32))
     with pytest.raises(trainer.TrainingDiverged, match="the actor's command is not finite"):
         _train(_settings(steps=60), _config(), tmp_path / "actor")
 

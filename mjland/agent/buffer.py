@@ -8,14 +8,16 @@ Layout (one row per slot i of a ring of `capacity` slots, all arrays allocated u
     reward[i]    float32                   } frame i -> frame (i + 1) % capacity,
     discount[i]  float32                   } 0 for a terminal step, 1 otherwise (truncation keeps 1)
     label[i]     float32 (label_dim,)      } an expert's command for frame i (DAgger; may be 0 wide)
+    sensors[i]   float32 (sensor_dim,)     the onboard sensors' reading with frame i (may be 0 wide)
     valid[i]     bool                      } True while both of its frames belong to one episode
 
 An episode of T steps uses T + 1 slots; its final frame has no valid transition after it, so the
 first frame of the next episode is never paired with it. n-step returns are built at sample time
 by following the chain of valid transitions.
 
-Bytes per transition = H*W*C + 4*action_dim + 4 + 4 + 4*state_dim + 4*label_dim + 1. At the default shapes
-(128x128x1 frames, 6 actions) that is 16,384 + 24 + 4 + 4 + 84 + 1 = 16,501 B with state_dim=21
+Bytes per transition = H*W*C + 4*action_dim + 4 + 4 + 4*state_dim + 4*label_dim + 4*sensor_dim + 1. At the
+default shapes
+(128x128x1 frames, 6 actions, no labels or sensors) that is 16,384 + 24 + 4 + 4 + 84 + 1 = 16,501 B with state_dim=21
 (16,417 B without state): about 1.65 GB per 100k transitions. Storing the frame once instead of
 as obs + next_obs halves the image memory, and uint8 instead of float32 quarters it again.
 """
@@ -29,9 +31,11 @@ from mjland.files import atomic_write
 
 _GIB = 2.0 ** 30
 _MAGIC = "mjland.ImageReplay"
-_VERSION = 2
-_RING_FIELDS = ("frame", "state", "action", "reward", "discount", "label", "valid")
-_META_FIELDS = ("capacity", "image_shape", "action_dim", "state_dim", "label_dim", "pos", "open", "size")
+_VERSION = 3
+_READABLE_VERSIONS = (2, 3)   # version 2 files predate the sensors: they load with sensor_dim 0
+_RING_FIELDS = ("frame", "state", "action", "reward", "discount", "label", "sensors", "valid")
+_META_FIELDS = ("capacity", "image_shape", "action_dim", "state_dim", "label_dim", "sensor_dim", "pos", "open",
+                "size")
 _HEADER_READERS = {(1, 0): np.lib.format.read_array_header_1_0,
                    (2, 0): np.lib.format.read_array_header_2_0}
 
@@ -64,26 +68,28 @@ class ImageReplay:
         action_dim: width of an action.
         state_dim: width of the privileged state stored with each frame (0: none).
         label_dim: width of the expert label stored with each transition (0: none).
+        sensor_dim: width of the sensor reading stored with each frame (0: none).
         memory_fraction: the buffer may use at most this fraction of the available memory.
     """
 
     def __init__(self, capacity, image_shape=(128, 128, 1), action_dim=6, state_dim=0, label_dim=0,
-                 memory_fraction=0.8):
+                 sensor_dim=0, memory_fraction=0.8):
         capacity, image_shape = int(capacity), tuple(int(n) for n in image_shape)
-        action_dim, state_dim, label_dim = int(action_dim), int(state_dim), int(label_dim)
+        action_dim, state_dim, label_dim, sensor_dim = int(action_dim), int(state_dim), int(label_dim), int(sensor_dim)
         if capacity < 2:
             raise ValueError(f"capacity must be at least 2 (a frame and its successor), got {capacity}")
         if not 0.0 < memory_fraction <= 1.0:
             raise ValueError(f"memory_fraction must be in (0, 1], got {memory_fraction}")
-        self._check_memory(capacity, image_shape, action_dim, state_dim, label_dim, memory_fraction)
+        self._check_memory(capacity, image_shape, action_dim, state_dim, label_dim, sensor_dim, memory_fraction)
         self.capacity, self.image_shape = capacity, image_shape
-        self.action_dim, self.state_dim, self.label_dim = action_dim, state_dim, label_dim
+        self.action_dim, self.state_dim, self.label_dim, self.sensor_dim = action_dim, state_dim, label_dim, sensor_dim
         self._frame = np.zeros((capacity,) + image_shape, np.uint8)
         self._state = np.zeros((capacity, state_dim), np.float32)
         self._action = np.zeros((capacity, action_dim), np.float32)
         self._reward = np.zeros(capacity, np.float32)
         self._discount = np.zeros(capacity, np.float32)
         self._label = np.zeros((capacity, label_dim), np.float32)
+        self._sensors = np.zeros((capacity, sensor_dim), np.float32)
         self._valid = np.zeros(capacity, bool)
         # Slot of the latest frame; starting at the last slot makes the first frame land in slot 0.
         self._pos = capacity - 1
@@ -93,7 +99,7 @@ class ImageReplay:
     # -- memory ---------------------------------------------------------------------------------
 
     @staticmethod
-    def required_bytes(capacity, image_shape=(128, 128, 1), action_dim=6, state_dim=0, label_dim=0):
+    def required_bytes(capacity, image_shape=(128, 128, 1), action_dim=6, state_dim=0, label_dim=0, sensor_dim=0):
         """Bytes the buffer's arrays take.
 
         Args:
@@ -102,24 +108,26 @@ class ImageReplay:
             action_dim: width of an action.
             state_dim: width of the stored state.
             label_dim: width of the stored expert label.
+            sensor_dim: width of the stored sensor reading.
         """
-        per_slot = int(np.prod(image_shape)) + 4 * action_dim + 4 + 4 + 4 * state_dim + 4 * label_dim + 1
+        per_slot = (int(np.prod(image_shape)) + 4 * action_dim + 4 + 4 + 4 * state_dim + 4 * label_dim
+                    + 4 * sensor_dim + 1)
         return int(capacity) * per_slot
 
     @classmethod
-    def _check_memory(cls, capacity, image_shape, action_dim, state_dim, label_dim, fraction):
+    def _check_memory(cls, capacity, image_shape, action_dim, state_dim, label_dim, sensor_dim, fraction):
         """Raises MemoryError before allocating when the buffer would not fit.
 
         np.zeros commits pages lazily, so without this check the failure would come hours later.
 
         Args:
-            capacity, image_shape, action_dim, state_dim, label_dim: as in the constructor.
+            capacity, image_shape, action_dim, state_dim, label_dim, sensor_dim: as in the constructor.
             fraction: the share of the available memory the buffer may use.
         """
         available = available_memory()
         if available is None:
             return
-        required = cls.required_bytes(capacity, image_shape, action_dim, state_dim, label_dim)
+        required = cls.required_bytes(capacity, image_shape, action_dim, state_dim, label_dim, sensor_dim)
         budget = fraction * available
         if required <= budget:
             return
@@ -149,9 +157,12 @@ class ImageReplay:
         """Slot indices of the valid transitions, ascending."""
         return np.flatnonzero(self._valid)
 
-    def images(self, slots, frame_stack=1) -> np.ndarray:
-        """The observations (N, H, W, k*C) at slot indices, stacked as sample() stacks them."""
-        return self._stacked(np.asarray(slots), frame_stack)
+    def observations(self, slots, frame_stack=1, stride=1) -> tuple:
+        """The observations at slot indices, stacked as sample() stacks them: the images (N, H, W, k*C)
+        and the sensor readings (N, k*sensor_dim), or None when the buffer stores none."""
+        history = self._history(np.asarray(slots), frame_stack, stride)
+        return (self._stacked(self._frame, history),
+                self._stacked(self._sensors, history) if self.sensor_dim else None)
 
     def states(self) -> np.ndarray:
         """The privileged state of every slot (capacity, state_dim), a read-only view."""
@@ -169,20 +180,22 @@ class ImageReplay:
 
     # -- writing --------------------------------------------------------------------------------
 
-    def add_first(self, image, state=None):
+    def add_first(self, image, state=None, sensors=None):
         """Starts an episode by writing its first frame.
 
         Args:
             image: uint8 array of image_shape.
             state: float array (state_dim,), or None when state_dim is 0.
+            sensors: float array (sensor_dim,), or None when sensor_dim is 0.
         """
         image, state = self._check_image(image), self._check_state(state)
+        sensors = self._check_optional(sensors, self.sensor_dim, "sensors")
         # No link from the previous slot: it holds the last frame written, whose valid flag was
         # cleared then, so the previous episode's final frame never pairs with this one.
-        self._write_frame(image, state)
+        self._write_frame(image, state, sensors)
         self._open = True
 
-    def add(self, action, reward, discount, next_image, next_state=None, label=None):
+    def add(self, action, reward, discount, next_image, next_state=None, label=None, next_sensors=None):
         """Records one env step: the transition from the latest frame to next_image.
 
         A terminal step (discount 0) closes the episode; the next one starts with add_first.
@@ -195,6 +208,7 @@ class ImageReplay:
             next_state: float array (state_dim,) after the step, or None when state_dim is 0.
             label: the expert's command for the frame the step started from (label_dim,), or
                 None when label_dim is 0.
+            next_sensors: the sensor reading with next_image (sensor_dim,), or None when sensor_dim is 0.
         """
         if not self._open:
             raise ValueError("add() needs an open episode: call add_first() first "
@@ -206,16 +220,17 @@ class ImageReplay:
             raise ValueError(f"discount must be in [0, 1], got {discount}")
         next_image, next_state = self._check_image(next_image), self._check_state(next_state)
         label = self._check_optional(label, self.label_dim, "label")
+        next_sensors = self._check_optional(next_sensors, self.sensor_dim, "sensors")
         p = self._pos
-        self._write_frame(next_image, next_state)
+        self._write_frame(next_image, next_state, next_sensors)
         self._action[p], self._reward[p], self._discount[p], self._label[p] = action, reward, discount, label
         self._valid[p] = True
         self._open = discount > 0.0
 
-    def _write_frame(self, image, state):
-        """Writes a frame into the next slot, which becomes the latest."""
+    def _write_frame(self, image, state, sensors):
+        """Writes a frame (with its state and sensor reading) into the next slot, which becomes the latest."""
         q = (self._pos + 1) % self.capacity
-        self._frame[q], self._state[q] = image, state
+        self._frame[q], self._state[q], self._sensors[q] = image, state, sensors
         # The old transition from q led to a frame about to be overwritten; the one into q (from
         # the previous slot) is either being written by add() or was cleared with that slot.
         self._valid[q] = False
@@ -267,7 +282,7 @@ class ImageReplay:
 
     # -- sampling -------------------------------------------------------------------------------
 
-    def sample(self, batch_size, rng, n_step=1, gamma=0.99, frame_stack=1):
+    def sample(self, batch_size, rng, n_step=1, gamma=0.99, frame_stack=1, stride=1):
         """Draws transitions uniformly among the valid ones, with n-step returns.
 
         The n-step chain stops early at a terminal step (its reward included, discount 0) and
@@ -282,12 +297,14 @@ class ImageReplay:
                 k - 1 before it in its episode, oldest first along the last axis, the episode's
                 first frame standing in for frames before it (as `FrameStack` does while acting;
                 where the ring has overwritten an episode's start, its oldest kept frame does).
+            stride: slots between two stacked frames (and sensor readings), as `History` keeps them.
 
         Returns:
             dict of image (B,H,W,k*C) uint8, state (B,state_dim) float32 (only if state_dim > 0),
             action (B,A), label (B,label_dim) (only if label_dim > 0), reward (B,) =
             sum_j gamma^j r_{i+j}, discount (B,) = gamma^k times the per-step discounts,
-            next_image and next_state k steps later.
+            next_image and next_state k steps later, and with sensor_dim > 0 sensors and next_sensors
+            (B, k*sensor_dim), stacked as the images.
         """
         if n_step < 1:
             raise ValueError(f"n_step must be at least 1, got {n_step}")
@@ -297,25 +314,36 @@ class ImageReplay:
                              "successor in one episode); the buffer holds none")
         idx = starts[rng.integers(0, len(starts), size=batch_size)]
         reward, discount, nxt = self._n_step(idx, n_step, gamma)
-        batch = {"image": self._stacked(idx, frame_stack), "action": self._action[idx],
-                 "reward": reward, "discount": discount, "next_image": self._stacked(nxt, frame_stack)}
+        now, later = self._history(idx, frame_stack, stride), self._history(nxt, frame_stack, stride)
+        batch = {"image": self._stacked(self._frame, now), "action": self._action[idx],
+                 "reward": reward, "discount": discount, "next_image": self._stacked(self._frame, later)}
         if self.state_dim:
             batch["state"], batch["next_state"] = self._state[idx], self._state[nxt]
         if self.label_dim:
             batch["label"] = self._label[idx]
+        if self.sensor_dim:
+            batch["sensors"], batch["next_sensors"] = self._stacked(self._sensors, now), self._stacked(self._sensors, later)
         return batch
 
-    def _stacked(self, idx, frames):
-        """The frames at idx with the frames - 1 before each in its episode, oldest first."""
-        if frames < 1:
-            raise ValueError(f"frame_stack must be at least 1, got {frames}")
-        slots = [idx]
-        for _ in range(frames - 1):
-            before = (slots[0] - 1) % self.capacity
+    def _history(self, idx, frames, stride):
+        """The slots of the frames at idx and of the frames - 1 before each in its episode, `stride` slots
+        apart, oldest first."""
+        if frames < 1 or stride < 1:
+            raise ValueError(f"frame_stack and stride must be at least 1, got {frames} and {stride}")
+        slots, current = [idx], idx
+        for back in range(1, (frames - 1) * stride + 1):
+            before = (current - 1) % self.capacity
             # A valid transition from the slot before leads here: the same episode. Else the
             # episode's first frame stands in (a wrapped ring's latest slot is never valid).
-            slots.insert(0, np.where(self._valid[before], before, slots[0]))
-        return np.concatenate([self._frame[s] for s in slots], axis=-1)
+            current = np.where(self._valid[before], before, current)
+            if back % stride == 0:
+                slots.insert(0, current)
+        return slots
+
+    @staticmethod
+    def _stacked(ring, slots):
+        """The rows of `ring` at each of `slots`, joined along the last axis."""
+        return np.concatenate([ring[s] for s in slots], axis=-1)
 
     def _n_step(self, idx, n_step, gamma):
         """Returns the n-step reward, discount and index of the frame k steps after idx."""
@@ -349,8 +377,8 @@ class ImageReplay:
         meta = {"magic": np.array(_MAGIC), "version": np.array(_VERSION),
                 "capacity": np.array(self.capacity), "image_shape": np.array(self.image_shape),
                 "action_dim": np.array(self.action_dim), "state_dim": np.array(self.state_dim),
-                "label_dim": np.array(self.label_dim), "pos": np.array(self._pos), "open": np.array(self._open),
-                "size": np.array(self._size)}
+                "label_dim": np.array(self.label_dim), "sensor_dim": np.array(self.sensor_dim),
+                "pos": np.array(self._pos), "open": np.array(self._open), "size": np.array(self._size)}
         with atomic_write(path) as f:   # a file object, so np.savez adds no .npz suffix
             np.savez(f, **meta, **arrays)
 
@@ -377,15 +405,18 @@ class ImageReplay:
         if "magic.npy" not in archive.namelist() or str(_read_small(archive, "magic")) != _MAGIC:
             raise ValueError("not an ImageReplay file")
         version = int(_read_small(archive, "version"))
-        if version != _VERSION:
-            raise ValueError(f"format version {version} (this mjland reads version {_VERSION})")
-        meta = {name: _read_small(archive, name) for name in _META_FIELDS}
+        if version not in _READABLE_VERSIONS:
+            raise ValueError(f"format version {version} (this mjland reads versions {_READABLE_VERSIONS})")
+        meta = {name: _read_small(archive, name) for name in _META_FIELDS if (version, name) != (2, "sensor_dim")}
+        meta.setdefault("sensor_dim", 0)
         buffer = cls(int(meta["capacity"]), tuple(meta["image_shape"]), int(meta["action_dim"]),
-                     int(meta["state_dim"]), int(meta["label_dim"]), memory_fraction)
+                     int(meta["state_dim"]), int(meta["label_dim"]), int(meta["sensor_dim"]), memory_fraction)
         size, pos = int(meta["size"]), int(meta["pos"])
         if not 0 <= size <= buffer.capacity or not 0 <= pos < buffer.capacity:
             raise ValueError(f"inconsistent pointers: size {size}, pos {pos}, capacity {buffer.capacity}")
         for name in _RING_FIELDS:
+            if (version, name) == (2, "sensors"):
+                continue
             with archive.open(name + ".npy") as f:
                 _read_into(f, getattr(buffer, "_" + name)[:size], name)
         buffer._pos, buffer._open, buffer._size = pos, bool(meta["open"]), size

@@ -23,6 +23,11 @@ The deployed actor is unchanged (image in, six commands out); the autopilot is o
 `recipe` (the default of `train.py`): `dagger` with the settings of the fine-tune rounds that made
 the shipped policies, from the first step: behaviour cloning weighted 40, OU sigma 0.03 and the
 actor's weight average (tau 5e-4).
+
+`sensors`: `recipe` whose actor also reads the onboard sensors (IMU and pitot, `mjland.sim.sensors`)
+and remembers: it sees the last 4 images and sensor readings, 3 control steps apart (0.36 s at 25 Hz),
+so that it can infer what one frame cannot show, such as drift across the runway. It never reads
+position, ground velocity or wind; the critic still reads the privileged state.
 """
 
 import dataclasses
@@ -35,6 +40,8 @@ class Config:
     conv_channels: tuple = (32, 32, 32)
     downsample: int = 1                 # 2: average-pool the 128x128 image to 64x64 inside the actor
     frame_stack: int = 1                # the networks read the last k images (rates from differences)
+    history_stride: int = 1             # control steps between those k images (and sensor readings)
+    actor_sensors: bool = False         # the actor also reads the onboard sensors, the same k readings
     actor_hidden: tuple = (200, 200)
     critic_hidden: tuple = (200, 200)
     critic_input: str = "image"         # "image" (paper) or "state" (asymmetric actor-critic)
@@ -81,7 +88,7 @@ class Config:
 
 
 CHOICES = dict(critic_input=("image", "state"))
-POSITIVE = {"frame_stack", "downsample", "batch_size", "n_step", "policy_delay", "replay_capacity", "update_every",
+POSITIVE = {"frame_stack", "history_stride", "downsample", "batch_size", "n_step", "policy_delay", "replay_capacity", "update_every",
             "dagger_episodes", "lr_actor", "lr_critic", "tau", "conv_channels", "actor_hidden", "critic_hidden"}
 FRACTIONS = {"gamma", "tau", "actor_average_tau"}
 
@@ -123,7 +130,11 @@ PRESETS["dagger"] = dataclasses.replace(PRESETS["fast"], expert_labels=True, dag
 # `recipe`: `dagger` with the settings the shipped policies' last fine-tune rounds used, from the first
 # step: behaviour cloning weighted 40, a third of the exploration noise, the actor's weight average.
 PRESETS["recipe"] = dataclasses.replace(PRESETS["dagger"], bc_weight=40.0, ou_sigma=0.03, actor_average_tau=5e-4)
+# `sensors`: `recipe` with an actor that reads the IMU and pitot beside the image, and a strided history.
+PRESETS["sensors"] = dataclasses.replace(PRESETS["recipe"], actor_sensors=True, frame_stack=4, history_stride=3)
 DEFAULT_PRESET = "recipe"
+# Options added after files of this format were first written, with the value those files used.
+ADDED_OPTIONS = dict(history_stride=1, actor_sensors=False)
 
 
 def from_saved(saved: dict) -> Config:
@@ -132,6 +143,7 @@ def from_saved(saved: dict) -> Config:
     if not isinstance(saved, dict):
         raise ValueError(f"config must be a dict of agent options, got {type(saved).__name__}")
     fields = {f.name for f in dataclasses.fields(Config)}
+    saved = dict(ADDED_OPTIONS, **saved)
     unknown, missing = sorted(set(saved) - fields), sorted(fields - set(saved))
     if unknown or missing:
         raise ValueError(f"config does not match this mjland's agent options: unknown {unknown}, missing {missing}")

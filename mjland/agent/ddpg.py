@@ -1,8 +1,8 @@
 """The DDPG agent (the paper's Algorithm 1), with the TD3 and asymmetric-critic options of `fast`.
 
 Batches are dicts of numpy arrays as `ImageReplay.sample` returns them: `image`, `next_image`
-(uint8), `state`, `next_state`, `action`, `reward` (n-step sum) and `discount` (gamma^k, 0 after a
-terminal), so the TD target is reward + discount * Q'(next, mu'(next)): a terminal cuts the
+(uint8), `state`, `next_state`, `action`, `reward` (n-step sum), `discount` (gamma^k, 0 after a
+terminal) and, for an actor that reads the onboard sensors, `sensors` and `next_sensors`, so the TD target is reward + discount * Q'(next, mu'(next)): a terminal cuts the
 bootstrap, a time-limit truncation does not.
 """
 
@@ -15,7 +15,6 @@ from torch.nn import functional as F
 from mjland.agent.networks import Actor, ConvEncoder, ImageCritic, StateCritic
 from mjland.agent.noise import OrnsteinUhlenbeck
 from mjland.sim.rendering import IMAGE_SIZE
-
 
 
 def soft_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:
@@ -34,9 +33,14 @@ def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> 
     return torch.stack(crops).permute(0, 2, 3, 1).to(images.dtype)
 
 
+def sensor_readings(config) -> int:
+    """The sensor readings an observation of `config`'s actor holds: one per image, or none."""
+    return config.frame_stack if config.actor_sensors else 0
+
+
 def build_actor(config, minimum, maximum) -> Actor:
     encoder = ConvEncoder(config.conv_channels, IMAGE_SIZE, config.downsample, config.frame_stack)
-    return Actor(encoder, config.actor_hidden, minimum, maximum)
+    return Actor(encoder, config.actor_hidden, minimum, maximum, sensor_readings(config))
 
 
 class DDPG:
@@ -72,7 +76,7 @@ class DDPG:
         if self.config.critic_input == "state":
             return StateCritic(state_dim, self.config.critic_hidden, action_dim)
         encoder = ConvEncoder(self.config.conv_channels, IMAGE_SIZE, self.config.downsample, self.config.frame_stack)
-        return ImageCritic(encoder, self.config.critic_hidden, action_dim)
+        return ImageCritic(encoder, self.config.critic_hidden, action_dim, sensor_readings(self.config))
 
     # -- acting ------------------------------------------------------------------------
     @property
@@ -86,15 +90,21 @@ class DDPG:
             if network is not None:
                 network.load_state_dict(weights)
 
-    def act(self, image: np.ndarray, explore: bool) -> np.ndarray:
-        """Six commands for one (128, 128, frame_stack) uint8 image stack: the exploring actor with OU
-        noise added, or else the deployed actor."""
+    def act(self, image: np.ndarray, explore: bool, sensors: np.ndarray = None) -> np.ndarray:
+        """Six commands for one (128, 128, frame_stack) uint8 image stack (and its sensor history, as
+        `History` gives them): the exploring actor with OU noise added, or else the deployed actor."""
         actor = self.actor if explore else self.deployed_actor
         with torch.no_grad():
-            action = actor(torch.as_tensor(image[None], device=self.device))[0].cpu().numpy()
+            action = actor(*self.observation_tensors(image[None], None if sensors is None else sensors[None]))
+            action = action[0].cpu().numpy()
         if explore:
             action = action + self.noise() * (self.maximum - self.minimum) / 2
         return np.clip(action, self.minimum, self.maximum)
+
+    def observation_tensors(self, images: np.ndarray, sensors: np.ndarray = None) -> tuple:
+        """The actor's inputs on the device from a batch of image stacks and sensor histories."""
+        return (torch.as_tensor(images, device=self.device),
+                None if sensors is None else torch.as_tensor(sensors, device=self.device))
 
     # -- learning ----------------------------------------------------------------------
     def _tensors(self, batch: dict) -> dict:
@@ -104,14 +114,22 @@ class DDPG:
                 out[key] = random_shift(out[key], self.config.augment_pad, self.generator).to(self.device)
         return out
 
-    def _critic_input(self, t: dict, next_: bool = False) -> torch.Tensor:
-        prefix = "next_" if next_ else ""
-        return t[prefix + ("state" if self.config.critic_input == "state" else "image")]
+    @staticmethod
+    def _observation(t: dict, prefix: str = "") -> tuple:
+        """What the actor reads of a batch: (image, sensors or None), now or `next_`."""
+        return t[prefix + "image"], t.get(prefix + "sensors")
+
+    def _q_values(self, critics, t: dict, action: torch.Tensor, prefix: str = "") -> list:
+        """Each critic's Q of the batch's state or observation (now or `next_`) and `action`."""
+        if self.config.critic_input == "state":
+            return [critic(t[prefix + "state"], action) for critic in critics]
+        image, sensors = self._observation(t, prefix)
+        return [critic(image, action, sensors) for critic in critics]
 
     def td_target(self, t: dict) -> torch.Tensor:
         """reward + discount * min_i Q'_i(next, mu'(next) + clipped noise)."""
         with torch.no_grad():
-            next_action = self.actor_target(t["next_image"])
+            next_action = self.actor_target(*self._observation(t, "next_"))
             if self.config.target_noise:
                 scale = self.actor.scale
                 noise = (torch.randn(next_action.shape, generator=self.generator).to(self.device)
@@ -119,8 +137,7 @@ class DDPG:
                                                            self.config.target_noise_clip)
                 next_action = torch.max(torch.min(next_action + noise * scale, self.actor.centre + scale),
                                         self.actor.centre - scale)
-            next_input = self._critic_input(t, next_=True)
-            next_q = torch.stack([c(next_input, next_action) for c in self.critic_targets]).min(0).values
+            next_q = torch.stack(self._q_values(self.critic_targets, t, next_action, "next_")).min(0).values
             return t["reward"] + t["discount"] * next_q
 
     def update(self, batch: dict, demos: dict = None) -> dict:
@@ -138,8 +155,7 @@ class DDPG:
             batch = {k: np.concatenate([batch[k], demos[k]]) for k in batch}
         t = self._tensors(batch)
         target = self.td_target(t)
-        critic_input = self._critic_input(t)
-        qs = [c(critic_input, t["action"]) for c in self.critics]
+        qs = self._q_values(self.critics, t, t["action"])
         critic_loss = sum(F.mse_loss(q, target) for q in qs)
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
@@ -149,8 +165,8 @@ class DDPG:
         self.updates += 1
         delayed_step = self.updates % self.config.policy_delay == 0
         if delayed_step:
-            action = self.actor(t["image"])
-            q = self.critics[0](critic_input, action)
+            action = self.actor(*self._observation(t))
+            q = self._q_values(self.critics[:1], t, action)[0]
             if self.config.bc_weight and (demos is not None or self.config.expert_labels):
                 # TD3+BC (Fujimoto and Gu 2021): Q normalised by its mean magnitude, so the
                 # behaviour-cloning weight means the same whatever the scale of the returns.
@@ -180,7 +196,7 @@ class DDPG:
         """One supervised actor step towards the demonstrated actions, or with `expert_labels` the
         autopilot's labels (warm start)."""
         t = self._tensors(batch)
-        loss = self._bc_loss(self.actor(t["image"]), t["label" if self.config.expert_labels else "action"])
+        loss = self._bc_loss(self.actor(*self._observation(t)), t["label" if self.config.expert_labels else "action"])
         self.actor_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_optimizer.step()

@@ -9,12 +9,18 @@ Paper (Figure 4; filter counts and widths are not given, these are ours):
   critic:  encoder -> [features, action] -> FC 200 -> ReLU -> FC 200 -> ReLU -> FC 1.
 The paper puts a ReLU on the Q output; we leave it linear because equation (1) has negative returns,
 which a ReLU output could not represent.
+
+An actor that reads the onboard sensors (`actor_sensors`) joins their readings, in units of
+`sensors.TYPICAL_READING`, to the image features at its first fully connected layer, as the paper's
+critic joins the action.
 """
 
 import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
+
+from mjland.sim.sensors import TYPICAL_READING
 
 
 class ConvEncoder(nn.Module):
@@ -68,32 +74,65 @@ def mlp(in_features: int, hidden, out_features: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-class Actor(nn.Module):
-    """Image -> six commands: tanh output scaled to [minimum, maximum] of the action spec."""
+class SensorScale(nn.Module):
+    """Sensor histories (B, k * 7) divided by the typical size of each reading, so that they enter a
+    network at about the size of the image features, and clipped to +-5 of those units: a touchdown's
+    accelerometer spike (up to 16 g, only in an episode's last reading) stays bounded."""
 
-    def __init__(self, encoder: ConvEncoder, hidden, minimum, maximum):
+    def __init__(self, readings: int):
+        super().__init__()
+        self.register_buffer("typical", torch.tensor(np.tile(TYPICAL_READING, readings), dtype=torch.float32))
+        self.out_features = len(self.typical)
+
+    def forward(self, sensors: torch.Tensor) -> torch.Tensor:
+        return (sensors / self.typical).clamp(-5.0, 5.0)
+
+
+class Actor(nn.Module):
+    """Image (and, with `sensor_readings`, the sensor history) -> six commands: tanh output scaled to
+    [minimum, maximum] of the action spec.
+
+    Args:
+      encoder: the image's `ConvEncoder`.
+      hidden: the widths of the fully connected layers.
+      minimum, maximum: the action spec's bounds.
+      sensor_readings: the sensor readings the actor reads with each image stack (0: image only).
+    """
+
+    def __init__(self, encoder: ConvEncoder, hidden, minimum, maximum, sensor_readings: int = 0):
         super().__init__()
         self.encoder = encoder
-        self.head = mlp(encoder.out_features, hidden, len(minimum))
+        self.sensors = SensorScale(sensor_readings) if sensor_readings else None
+        sensor_features = self.sensors.out_features if self.sensors else 0
+        self.head = mlp(encoder.out_features + sensor_features, hidden, len(minimum))
         minimum = torch.tensor(np.array(minimum), dtype=torch.float32)
         maximum = torch.tensor(np.array(maximum), dtype=torch.float32)
         self.register_buffer("scale", (maximum - minimum) / 2)
         self.register_buffer("centre", (maximum + minimum) / 2)
 
-    def forward(self, image: torch.Tensor) -> torch.Tensor:
-        return self.centre + self.scale * torch.tanh(self.head(self.encoder(image)))
+    def forward(self, image: torch.Tensor, sensors: torch.Tensor = None) -> torch.Tensor:
+        features = self.encoder(image)
+        if self.sensors is not None:
+            if sensors is None:
+                raise ValueError("this actor reads the onboard sensors with the image; none were given")
+            features = torch.cat([features, self.sensors(sensors)], dim=1)
+        return self.centre + self.scale * torch.tanh(self.head(features))
 
 
 class ImageCritic(nn.Module):
-    """Q(image, action): the action joins the image features at the first fully connected layer."""
+    """Q(image, action): the action (and the sensor history of an actor that reads one) joins the
+    image features at the first fully connected layer."""
 
-    def __init__(self, encoder: ConvEncoder, hidden, action_dim: int):
+    def __init__(self, encoder: ConvEncoder, hidden, action_dim: int, sensor_readings: int = 0):
         super().__init__()
         self.encoder = encoder
-        self.head = mlp(encoder.out_features + action_dim, hidden, 1)
+        self.sensors = SensorScale(sensor_readings) if sensor_readings else None
+        sensor_features = self.sensors.out_features if self.sensors else 0
+        self.head = mlp(encoder.out_features + sensor_features + action_dim, hidden, 1)
 
-    def forward(self, observation: torch.Tensor, action: torch.Tensor):
-        return self.head(torch.cat([self.encoder(observation), action], dim=1)).squeeze(1)
+    def forward(self, image: torch.Tensor, action: torch.Tensor, sensors: torch.Tensor = None):
+        parts = [self.encoder(image)] + ([self.sensors(sensors)] if self.sensors is not None else []) + [action]
+        return self.head(torch.cat(parts, dim=1)).squeeze(1)
 
 
 class StateCritic(nn.Module):

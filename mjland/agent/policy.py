@@ -5,7 +5,7 @@ import torch
 
 from mjland.agent.checkpoint import check_action_bounds, load_policy_file
 from mjland.agent.ddpg import build_actor
-from mjland.agent.frames import FrameStack
+from mjland.agent.history import History
 
 
 def load_actor(path: str, minimum, maximum):
@@ -22,14 +22,20 @@ def load_actor(path: str, minimum, maximum):
 
 
 class ActorPolicy:
-    """The image-only actor of a `policy.pt`, noise-free."""
+    """The actor of a `policy.pt`, noise-free: on the image history, and the onboard sensors' when its
+    config says it reads them (`env` must then observe them: `mjland.load(..., sensors=True)`)."""
 
     def __init__(self, path: str, env):
         spec = env.action_spec()
         self.actor, policy = load_actor(path, spec.minimum, spec.maximum)
         self.task = policy["task"]
-        self.frames = FrameStack(policy["config"].frame_stack)
+        if policy["config"].actor_sensors and "sensors" not in env.observation_spec():
+            raise ValueError(f"{path}: this actor reads the onboard sensors, but the environment does not observe "
+                             "them: make it with mjland.load(..., sensors=True)")
+        self.history = History.of(policy["config"])
 
     def __call__(self, timestep) -> np.ndarray:
+        images, sensors = self.history(timestep)
         with torch.no_grad():
-            return self.actor(torch.as_tensor(self.frames(timestep)[None]))[0].numpy()
+            inputs = [torch.as_tensor(images[None])] + ([] if sensors is None else [torch.as_tensor(sensors[None])])
+            return self.actor(*inputs)[0].numpy()

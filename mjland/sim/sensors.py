@@ -48,6 +48,9 @@ STANDARD_GRAVITY = 9.80665   # m/s^2 per g, to convert datasheet figures
 GYRO_RANGE = math.radians(2000.0)            # rad/s, full scale
 ACCELEROMETER_RANGE = 16 * STANDARD_GRAVITY  # m/s^2, full scale
 PITOT_RANGE = 6894.76                        # Pa: 1 psi, full scale of the MS4525DO-DS5AI001DP
+# The size of each reading in a landing (docs/sensors.md, "Ranges in autopilot landings"): 1 rad/s,
+# g and 10 m/s. An actor divides its readings by these.
+TYPICAL_READING = np.array([1.0] * 3 + [STANDARD_GRAVITY] * 3 + [10.0], np.float32)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -38,11 +38,12 @@ from mjland.agent import checkpoint as ckpt
 from mjland.agent.buffer import ImageReplay
 from mjland.agent.config import Config, from_saved
 from mjland.agent.ddpg import DDPG
-from mjland.agent.frames import FrameStack
+from mjland.agent.history import History
 from mjland.agent.networks import widen_frame_stack
 from mjland.agent.noise import OrnsteinUhlenbeck
 from mjland.autopilot import Autopilot
 from mjland.evaluate import fly, summarise
+from mjland.sim.sensors import SENSOR_SIZE
 from mjland.tasks import PERTURBATION, STATE_SIZE
 from mjland.training import rundir, workers
 from mjland.training.progress import Progress, validation_text
@@ -73,14 +74,20 @@ def expected_size_bytes(settings: RunSettings, config: Config, agent: DDPG) -> i
     policies = 2 * weights(agent.actor)
     if not settings.resume_files:
         return policies
-    label_dim = len(agent.minimum) if config.expert_labels else 0
-    per_slot = ImageReplay.required_bytes(1, state_dim=STATE_SIZE, label_dim=label_dim)
+    per_slot = ImageReplay.required_bytes(1, **replay_widths(config, len(agent.minimum)))
     episodes = settings.steps / EPISODE_STEPS_ESTIMATE
     replay_slots = min(config.replay_capacity, settings.steps + episodes + EPISODE_STEPS_ESTIMATE / 2)
     demo_slots = config.demo_episodes * (EPISODE_STEPS_ESTIMATE + 1)
     checkpoint = weights(agent.actor_target, agent.critic_targets, agent.actor_average) + 3 * weights(
         agent.actor, agent.critics)
     return int((replay_slots + demo_slots) * per_slot) + checkpoint + policies
+
+
+def replay_widths(config: Config, action_dim: int) -> dict:
+    """The widths of what a run's replays store beside each frame: the critic's state, the expert labels
+    (DAgger) and the sensor readings of an actor that reads them."""
+    return dict(state_dim=STATE_SIZE, label_dim=action_dim if config.expert_labels else 0,
+                sensor_dim=SENSOR_SIZE if config.actor_sensors else 0)
 
 
 def gigabytes(n: int) -> str:
@@ -100,17 +107,18 @@ class Trainer:
     def __init__(self, settings: RunSettings, config: Config, run: rundir.RunDirectory, progress: Progress):
         self.settings, self.config, self.run, self.progress = settings, config, run, progress
         self.env = mjland.load(settings.task, seed=settings.seed, state=True, weather=settings.weather,
-                               perturbation=PERTURBATION if settings.perturb else None, look=settings.look)
+                               perturbation=PERTURBATION if settings.perturb else None, look=settings.look,
+                               sensors=config.actor_sensors)
         # Validation: the same starts (and looks) every time, perturbed in the paper cases (random in land_random).
         self.validation_env = mjland.load(settings.task, seed=VALIDATION_SEED, weather=settings.weather,
                                           perturbation=None if settings.task == "land_random" else PERTURBATION,
-                                          look=settings.look)
+                                          look=settings.look, sensors=config.actor_sensors)
         self.agent = DDPG(config, self.env.action_spec(), STATE_SIZE, device=settings.resolved_device,
                           seed=settings.seed)
         self.rng = np.random.default_rng(settings.seed)
         # The demonstrator, and with expert_labels the labeller.
         self.pilot = Autopilot(self.env, assumed_w20=settings.assumed_turbulence)
-        self.frames = FrameStack(config.frame_stack)   # what the actor sees while training
+        self.history = History.of(config)   # what the actor sees while training
         self.step = self.episodes = 0
         self.wall_offset = 0.0
         self.next_eval, self.next_checkpoint = settings.eval_every, settings.checkpoint_every
@@ -118,9 +126,9 @@ class Trainer:
         self.best_validation = None   # the selection score of the best validation so far
         self.checkpoint_step = None   # env step of the last checkpoint written or resumed from
         self.recent = []   # (return, landed) of recent training episodes
-        labels = dict(state_dim=STATE_SIZE, label_dim=len(self.agent.minimum) if config.expert_labels else 0)
-        self.replay = ImageReplay(config.replay_capacity, **labels)
-        self.demos = ImageReplay(max(1, config.demo_episodes * 600), **labels) if config.demo_episodes else None
+        widths = replay_widths(config, len(self.agent.minimum))
+        self.replay = ImageReplay(config.replay_capacity, **widths)
+        self.demos = ImageReplay(max(1, config.demo_episodes * 600), **widths) if config.demo_episodes else None
         self.owed_updates = 0      # updates due while the replay held no episode yet (num_envs > 1)
         self.resumed_lanes = None  # the checkpoint's unfinished worker episodes, until they are re-flown
         self.lanes, self.workers = self._start_workers() if settings.num_envs > 1 else (None, None)
@@ -134,10 +142,11 @@ class Trainer:
         for index in range(settings.num_envs):
             env_seed, noise_seed = workers.seeds(settings.seed, index)
             specs.append(workers.WorkerSpec(settings.task, env_seed, settings.weather, settings.perturb,
-                                            config.expert_labels, settings.assumed_turbulence, settings.look))
+                                            config.expert_labels, settings.assumed_turbulence, settings.look,
+                                            config.actor_sensors))
             noise = OrnsteinUhlenbeck(len(self.agent.minimum), np.random.default_rng(noise_seed), config.ou_theta,
                                       config.ou_sigma, config.ou_dt)
-            lanes.append(workers.Lane(noise, config.frame_stack))
+            lanes.append(workers.Lane(noise, config))
         return lanes, workers.EnvWorkers(specs)
 
     def close(self) -> None:
@@ -242,10 +251,11 @@ class Trainer:
         """Behaviour-cloning updates on the demonstrations and, once it holds any, the replay."""
         config = self.config
         replay_batch = config.batch_size - config.batch_size // 4 if len(self.replay) else 0
+        history = dict(frame_stack=config.frame_stack, stride=config.history_stride)
         for i in range(updates):
-            batch = self.demos.sample(config.batch_size - replay_batch, self.rng, frame_stack=config.frame_stack)
+            batch = self.demos.sample(config.batch_size - replay_batch, self.rng, **history)
             if replay_batch:
-                extra = self.replay.sample(replay_batch, self.rng, frame_stack=config.frame_stack)
+                extra = self.replay.sample(replay_batch, self.rng, **history)
                 batch = {k: np.concatenate([batch[k], extra[k]]) for k in batch}
             loss = self.agent.behaviour_cloning_update(batch)
             self._check_finite(dict(behaviour_cloning_loss=loss))
@@ -262,10 +272,10 @@ class Trainer:
     def _learner(self, timestep):
         """The exploring actor (uniform random before learning_starts), and the autopilot's label."""
         label = self.pilot(timestep) if self.config.expert_labels else None
-        observation = self.frames(timestep)   # every step, so the stack stays current
+        images, sensors = self.history(timestep)   # every step, so the history stays current
         if self.step < self.config.learning_starts:
             return self.rng.uniform(self.agent.minimum, self.agent.maximum).astype(np.float32), label
-        action = self.agent.act(observation, explore=True)
+        action = self.agent.act(images, explore=True, sensors=sensors)
         self._check_command(action)
         return action, label
 
@@ -278,13 +288,15 @@ class Trainer:
         """One episode of `act(timestep) -> (action, label)` into `replay`; returns its return."""
         timestep, episode_return = self.env.reset(), 0.0
         self.agent.noise.reset()
-        replay.add_first(timestep.observation["image"], timestep.observation["state"])
+        observation = timestep.observation
+        replay.add_first(observation["image"], observation["state"], observation.get("sensors"))
         while not timestep.last():
             action, label = act(timestep)
             timestep = self.env.step(action)
             episode_return += timestep.reward
-            replay.add(action, timestep.reward, timestep.discount, timestep.observation["image"],
-                       timestep.observation["state"], label=label if self.config.expert_labels else None)
+            observation = timestep.observation
+            replay.add(action, timestep.reward, timestep.discount, observation["image"], observation["state"],
+                       label=label if self.config.expert_labels else None, next_sensors=observation.get("sensors"))
             if on_step is not None:
                 on_step()
         return float(episode_return)
@@ -390,9 +402,10 @@ class Trainer:
         agent = self.agent
         if self.step < self.config.learning_starts:
             return [self.rng.uniform(agent.minimum, agent.maximum).astype(np.float32) for _ in self.lanes]
+        images, sensors = zip(*(lane.observation for lane in self.lanes))
         with torch.no_grad():
-            images = torch.as_tensor(np.stack([lane.observation for lane in self.lanes]), device=agent.device)
-            commands = agent.actor(images).cpu().numpy()
+            commands = agent.actor(*agent.observation_tensors(
+                np.stack(images), None if sensors[0] is None else np.stack(sensors))).cpu().numpy()
         actions = [np.clip(command + lane.noise() * (agent.maximum - agent.minimum) / 2, agent.minimum, agent.maximum)
                    for command, lane in zip(commands, self.lanes)]
         self._check_command(actions)
@@ -418,9 +431,9 @@ class Trainer:
     def _update(self, logger, demo_batch) -> None:
         config = self.config
         batch = self.replay.sample(config.batch_size - demo_batch, self.rng, config.n_step, config.gamma,
-                                   config.frame_stack)
-        demos = (self.demos.sample(demo_batch, self.rng, config.n_step, config.gamma, config.frame_stack)
-                 if demo_batch else None)
+                                   config.frame_stack, config.history_stride)
+        demos = (self.demos.sample(demo_batch, self.rng, config.n_step, config.gamma, config.frame_stack,
+                                   config.history_stride) if demo_batch else None)
         metrics = self.agent.update(batch, demos)
         self._check_finite(metrics)
         if self.agent.updates % 100 == 0:
@@ -438,10 +451,11 @@ def validate(env, agent, episodes: int) -> dict:
     """Noise-free episodes from the validation starts (`env` reseeded first): mean return, success
     rates and mean touchdown metrics, as logged scalars."""
     env.task.reseed(VALIDATION_SEED)
-    frames = FrameStack(agent.config.frame_stack)
+    history = History.of(agent.config)
 
     def policy(timestep):
-        return agent.act(frames(timestep), explore=False)
+        images, sensors = history(timestep)
+        return agent.act(images, explore=False, sensors=sensors)
     results = [fly(env, policy) for _ in range(episodes)]
     summary = summarise([outcome for outcome, _ in results], [total for _, total in results])
     scalars = {"eval/return": summary["return_mean"], "eval/success_rate": summary["success_rate"],
@@ -461,13 +475,13 @@ def selection_score(scalars: dict) -> tuple:
 def read_init_policy(path: str, config: Config) -> dict:
     """The policy file of --init_policy, or ValueError when its actor's network is not `config`'s.
 
-    A longer frame stack than the file's is allowed: its actor is widened to read the newest of
-    `config.frame_stack` images as it read its own (`networks.widen_frame_stack`).
+    A longer frame stack than the file's is allowed for an image-only actor: its actor is widened to
+    read the newest of `config.frame_stack` images as it read its own (`networks.widen_frame_stack`).
     """
     policy = ckpt.load_policy_file(path)
-    network = ("conv_channels", "downsample", "frame_stack", "actor_hidden")
+    network = ("conv_channels", "downsample", "frame_stack", "history_stride", "actor_sensors", "actor_hidden")
     theirs, mine = ({k: getattr(c, k) for k in network} for c in (policy["config"], config))
-    if theirs["frame_stack"] < mine["frame_stack"]:
+    if theirs["frame_stack"] < mine["frame_stack"] and not (theirs["actor_sensors"] or mine["actor_sensors"]):
         theirs["frame_stack"] = mine["frame_stack"]
         first_conv = "encoder.net.0.weight"
         policy = dict(policy, actor=dict(policy["actor"], **{

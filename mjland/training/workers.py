@@ -24,7 +24,7 @@ import traceback
 
 import numpy as np
 
-from mjland.agent.frames import FrameStack
+from mjland.agent.history import History
 from mjland.weather import Weather
 
 
@@ -40,7 +40,8 @@ def seeds(run_seed: int, index: int) -> tuple:
 
 @dataclasses.dataclass(frozen=True)
 class WorkerSpec:
-    """What a worker builds: `mjland.load(task, seed=seed, state=True, weather=weather, perturbation=..., look=look)`.
+    """What a worker builds: `mjland.load(task, seed=seed, state=True, weather=weather, perturbation=..., look=look,
+    sensors=sensors)`.
 
     Args:
       task: the task name.
@@ -50,6 +51,7 @@ class WorkerSpec:
       labels: also return the autopilot's command for every state.
       assumed_turbulence: the teacher's gust margin (`RunSettings.assumed_turbulence`).
       look: what its camera sees (`RunSettings.look`).
+      sensors: also observe the onboard sensors (an actor that reads them).
     """
     task: str
     seed: int
@@ -58,6 +60,7 @@ class WorkerSpec:
     labels: bool
     assumed_turbulence: object = None
     look: str = None
+    sensors: bool = False
 
 
 @dataclasses.dataclass
@@ -86,7 +89,8 @@ class _Episodes:
         from mjland.autopilot import Autopilot
         from mjland.tasks import PERTURBATION
         self.env = mjland.load(spec.task, seed=spec.seed, state=True, weather=spec.weather,
-                               perturbation=PERTURBATION if spec.perturb else None, look=spec.look)
+                               perturbation=PERTURBATION if spec.perturb else None, look=spec.look,
+                               sensors=spec.sensors)
         self.pilot = Autopilot(self.env, assumed_w20=spec.assumed_turbulence) if spec.labels else None
 
     def _label(self, timestep):
@@ -231,10 +235,11 @@ class Episode:
     def into(self, replay, labelled: bool) -> None:
         """Adds the episode to `replay` as one contiguous episode, as the in-process loop adds it."""
         first = self.start.timestep.observation
-        replay.add_first(first["image"], first["state"])
+        replay.add_first(first["image"], first["state"], first.get("sensors"))
         for action, timestep, label in zip(self.actions, self.timesteps, self.labels):
-            replay.add(action, timestep.reward, timestep.discount, timestep.observation["image"],
-                       timestep.observation["state"], label=label if labelled else None)
+            observation = timestep.observation
+            replay.add(action, timestep.reward, timestep.discount, observation["image"], observation["state"],
+                       label=label if labelled else None, next_sensors=observation.get("sensors"))
 
     def resume_state(self) -> tuple:
         """What re-flies it: (the env's random state before its reset, the actions since)."""
@@ -242,20 +247,20 @@ class Episode:
 
 
 class Lane:
-    """The learner's side of one worker: its episode in flight, the actor's frame stack, the noise.
+    """The learner's side of one worker: its episode in flight, the actor's history, the noise.
 
     Args:
       noise: the worker's `OrnsteinUhlenbeck` exploration noise.
-      frame_stack: the images per observation of the actor.
+      config: the agent's `Config` (what the actor reads: `History.of`).
     """
 
-    def __init__(self, noise, frame_stack: int):
-        self.noise, self.frame_stack = noise, frame_stack
-        self.episode = self.observation = None
+    def __init__(self, noise, config):
+        self.noise, self.config = noise, config
+        self.episode = self.observation = None   # the observation: the actor's (images, sensors)
 
     def _open(self, start: Start) -> None:
-        self.episode, self.frames = Episode(start), FrameStack(self.frame_stack)
-        self.observation = self.frames(start.timestep)
+        self.episode, self.history = Episode(start), History.of(self.config)
+        self.observation = self.history(start.timestep)
 
     def begin(self, start: Start) -> None:
         """A new episode; the noise starts it at its mean, as `Trainer._fly` does."""
@@ -266,7 +271,7 @@ class Lane:
         """Adds the step to the episode; returns the episode when it ended (the next one has begun)."""
         self.episode.add(action, step)
         if step.outcome is None:
-            self.observation = self.frames(step.timestep)
+            self.observation = self.history(step.timestep)
             return None
         finished = self.episode
         self.begin(step.next_start)
