@@ -8,6 +8,10 @@ replay, which holds each frame's label and privileged flight state (mjland.tasks
 * for subsets of the flight state, a small MLP is fitted from the subset to the labels; its held-out
   explained variance bounds what an observation carrying only that subset can imitate (position and
   attitude: what one frame shows);
+* the same with a history (`--frame_stack k --history_stride s`, the `sensors` preset's 4 and 3): the
+  subset at the frame and the k - 1 frames s steps before it in its episode, the span an actor with that
+  history sees; and, where the replay stores the onboard sensors' readings (a `sensors` run), the
+  one-frame subset with the history of readings, which bounds what such an actor can imitate;
 * a trained actor's (`--policy`) explained variance on the same held-out frames.
 
     python -m experiments.imitation --replay runs/land_random-dagger-bc40-sigma03-seed7/replay-456125.npz \\
@@ -33,8 +37,9 @@ from mjland.tasks import STATE_LAYOUT
 COMMANDS = SURFACES + ("throttle",)   # the action's order (the scene's actuators)
 HELD_OUT_FRACTION = 0.1
 # What each row's MLP reads, by STATE_LAYOUT field.
+ONE_FRAME = ("position", "attitude")   # what one camera frame shows
 STATE_SUBSETS = {
-    "position + attitude (one frame)": ("position", "attitude"),
+    "position + attitude (one frame)": ONE_FRAME,
     "+ velocity": ("position", "attitude", "velocity"),
     "+ body rates": ("position", "attitude", "body_rates"),
     "full state": tuple(name for name, _ in STATE_LAYOUT),
@@ -131,16 +136,37 @@ def actor_predictions(policy_path: str, replay: ImageReplay, slots, minimum, max
         return np.concatenate([commands(slots[i:i + batch]) for i in range(0, len(slots), batch)])
 
 
-def imitation_gap(replay: ImageReplay, policies=(), updates: int = 6000) -> dict:
-    """{row name: explained variance per command} for each state subset and each policy path."""
+def imitation_gap(replay: ImageReplay, policies=(), updates: int = 6000, frame_stack: int = 1,
+                  history_stride: int = 1) -> dict:
+    """{row name: explained variance per command} for each state subset, each history of the one-frame
+    subset (with the sensors' readings where the replay stores them) and each policy path.
+
+    Args:
+      replay: a labelled replay with the flight state (`split`).
+      policies: policy.pt paths whose actors are scored.
+      updates: training steps of each MLP.
+      frame_stack, history_stride: the history of the history rows (frame_stack 1: no such rows).
+    """
     minimum, maximum = action_bounds()
     train, held = split(replay)
     states, labels = replay.states(), normalise(replay.labels(), minimum, maximum)
+    inputs = {name: lambda slots, columns=state_columns(fields): states[slots][:, columns]
+              for name, fields in STATE_SUBSETS.items()}
+    if frame_stack > 1:
+        one_frame = state_columns(ONE_FRAME)
+
+        def history(slots, columns=one_frame):
+            return np.concatenate([states[s][:, columns] for s in replay.history_slots(slots, frame_stack,
+                                                                                       history_stride)], axis=1)
+        span = f"the last {frame_stack}, {history_stride} steps apart"
+        inputs[f"position + attitude, {span}"] = history
+        if replay.sensor_dim:
+            inputs[f"position + attitude + sensors, {span}"] = lambda slots: np.concatenate(
+                [states[slots][:, one_frame], replay.observations(slots, frame_stack, history_stride)[1]], axis=1)
     rows = {}
-    for name, fields in STATE_SUBSETS.items():
-        columns = state_columns(fields)
-        predict = fit_state_model(states[train][:, columns], labels[train], updates)
-        rows[name] = explained_variance(predict(states[held][:, columns]), labels[held])
+    for name, read in inputs.items():
+        predict = fit_state_model(read(train), labels[train], updates)
+        rows[name] = explained_variance(predict(read(held)), labels[held])
     for path in policies:
         predicted = normalise(actor_predictions(path, replay, held, minimum, maximum), minimum, maximum)
         rows[f"actor {path}"] = explained_variance(predicted, labels[held])
@@ -161,7 +187,8 @@ def main(argv):
     del argv
     options = flags.FLAGS
     replay = ImageReplay.load(options.replay)
-    print(table(imitation_gap(replay, options.policy or (), options.updates)))
+    print(table(imitation_gap(replay, options.policy or (), options.updates, options.frame_stack,
+                              options.history_stride)))
 
 
 if __name__ == "__main__":
@@ -170,4 +197,7 @@ if __name__ == "__main__":
     flags.DEFINE_multi_string("policy", None, "A policy.pt whose actor is scored on the held-out frames "
                               "(repeat for several).")
     flags.DEFINE_integer("updates", 6000, "Training steps of each state MLP.", lower_bound=1)
+    flags.DEFINE_integer("frame_stack", 1, "With more than 1, also rows of the one-frame state over this "
+                         "many frames (and the sensors' readings, where the replay stores them).", lower_bound=1)
+    flags.DEFINE_integer("history_stride", 1, "Control steps between the frames of those rows.", lower_bound=1)
     app.run(main)

@@ -40,38 +40,51 @@ def test_normalise_maps_each_range_to_plus_minus_one():
                                [[-1, -1], [1, 1], [0, 0]])
 
 
-def _replay(label_of, capacity=3000, episode=60, image_shape=(8, 8, 1), seed=0):
-    """A replay of random frames and flight states whose labels are label_of(state, image)."""
+def _replay(label_of, capacity=3000, episode=60, image_shape=(8, 8, 1), seed=0, sensor_dim=0):
+    """A replay of random frames, flight states (and sensor readings) whose labels are label_of(state,
+    image); with `sensor_dim`, label_of(state, image, sensors, previous state), the previous state of an
+    episode's first frame being its own."""
     rng = np.random.default_rng(seed)
-    replay = ImageReplay(capacity, image_shape, state_dim=STATE_SIZE, label_dim=6)
+    replay = ImageReplay(capacity, image_shape, state_dim=STATE_SIZE, label_dim=6, sensor_dim=sensor_dim)
 
-    def draw_image():
-        return rng.integers(0, 256, image_shape, dtype=np.uint8)
-    image, state = draw_image(), rng.normal(size=STATE_SIZE).astype(np.float32)
-    replay.add_first(image, state)
+    def draw():
+        return (rng.integers(0, 256, image_shape, dtype=np.uint8), rng.normal(size=STATE_SIZE).astype(np.float32),
+                rng.normal(size=sensor_dim).astype(np.float32) if sensor_dim else None)
+    image, state, sensors = draw()
+    previous = state
+    replay.add_first(image, state, sensors)
     for step in range(capacity - 1):
-        label = label_of(state, image)
-        image, state = draw_image(), rng.normal(size=STATE_SIZE).astype(np.float32)
+        label = label_of(state, image, sensors, previous) if sensor_dim else label_of(state, image)
+        previous = state
+        image, state, sensors = draw()
         end = (step + 1) % episode == 0
-        replay.add(np.zeros(6), 1.0, 0.0 if end else 1.0, image, state, label)
+        replay.add(np.zeros(6), 1.0, 0.0 if end else 1.0, image, state, label, next_sensors=sensors)
         if end and step < capacity - 2:
-            image, state = draw_image(), rng.normal(size=STATE_SIZE).astype(np.float32)
-            replay.add_first(image, state)
+            image, state, sensors = draw()
+            previous = state
+            replay.add_first(image, state, sensors)
     return replay
 
 
-def test_a_velocity_dependent_command_is_explained_only_with_velocity():
-    def label_of(state, image):
-        vy, z = state[4], state[2]
+def test_each_command_is_explained_only_by_the_rows_that_read_what_it_follows():
+    """The aileron follows velocity, the elevator height (one frame), the rudder a sensor reading and the
+    throttle where the frame before was (what only a history of frames shows)."""
+    def label_of(state, image, sensors, previous):
+        vy, z, x_before = state[4], state[2], previous[0]
         aileron, elevator = 0.3 * np.tanh(vy), 0.3 * np.tanh(z)
-        return [aileron, -aileron, elevator, 0.0, 0.35, 0.5]
-    rows = imitation.imitation_gap(_replay(label_of), updates=300)
-    aileron, elevator = imitation.COMMANDS.index("left_aileron"), imitation.COMMANDS.index("elevator")
+        return [aileron, -aileron, elevator, 0.3 * np.tanh(sensors[0]), 0.35, 0.5 + 0.4 * np.tanh(x_before)]
+    rows = imitation.imitation_gap(_replay(label_of, sensor_dim=7), updates=300, frame_stack=2)
+    history, sensors = "position + attitude, the last 2, 1 steps apart", \
+        "position + attitude + sensors, the last 2, 1 steps apart"
+    aileron, elevator, rudder, throttle = (imitation.COMMANDS.index(name) for name in
+                                           ("left_aileron", "elevator", "rudder", "throttle"))
     assert rows[POSITION_ONLY][aileron] < 0.1          # velocity is not in the subset
     assert rows[POSITION_ONLY][elevator] > 0.9         # height is
     assert rows[VELOCITY_ONLY][aileron] > 0.9
     assert rows[VELOCITY_ONLY][elevator] > 0.9
     assert np.isnan(rows["full state"][imitation.COMMANDS.index("flaps")])   # a constant command
+    assert rows["full state"][throttle] < 0.1 and rows[history][throttle] > 0.9
+    assert rows["full state"][rudder] < 0.1 and rows[sensors][rudder] > 0.9
 
 
 def test_an_actor_scores_its_own_commands_as_fully_explained():

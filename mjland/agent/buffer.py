@@ -160,9 +160,13 @@ class ImageReplay:
     def observations(self, slots, frame_stack=1, stride=1) -> tuple:
         """The observations at slot indices, stacked as sample() stacks them: the images (N, H, W, k*C)
         and the sensor readings (N, k*sensor_dim), or None when the buffer stores none."""
-        history = self._history(np.asarray(slots), frame_stack, stride)
+        history = self.history_slots(slots, frame_stack, stride)
         return (self._stacked(self._frame, history),
                 self._stacked(self._sensors, history) if self.sensor_dim else None)
+
+    def history_slots(self, slots, frame_stack=1, stride=1) -> list:
+        """The k slot arrays whose frames sample() stacks for the transitions at `slots`, oldest first."""
+        return self._history(np.asarray(slots), frame_stack, stride)
 
     def states(self) -> np.ndarray:
         """The privileged state of every slot (capacity, state_dim), a read-only view."""
