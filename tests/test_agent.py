@@ -227,6 +227,38 @@ def test_random_shift_moves_images_by_at_most_pad_pixels():
     assert torch.equal(shifted, again)
 
 
+def test_tone_jitter_puts_each_sample_through_its_own_camera_tone_curve():
+    """Each image stack's pixels map through looks.tone_curve of the gain, contrast and gamma drawn for
+    it, within the strength's ranges; strength 0 changes nothing; a seed gives the same draws."""
+    from mjland.agent.ddpg import tone_jitter
+    from mjland.sim import looks
+    images = torch.as_tensor(np.tile(np.arange(256, dtype=np.uint8), (32, 1)).reshape(32, 16, 16, 1))
+    assert torch.equal(tone_jitter(images, 0.0, torch.Generator().manual_seed(0)), images)
+    jittered = tone_jitter(images, 0.5, torch.Generator().manual_seed(1))
+    assert torch.equal(jittered, tone_jitter(images, 0.5, torch.Generator().manual_seed(1)))
+    tables = jittered.reshape(32, 256).numpy()            # each row is its sample's curve on every level
+    draws = torch.rand(3, 32, 1, generator=torch.Generator().manual_seed(1), dtype=torch.float64).numpy() * 2 - 1
+    for table, gain, contrast, gamma in zip(tables, 1 + 0.5 * draws[0], 1 + 0.5 * draws[1], 1.5 ** draws[2]):
+        np.testing.assert_array_equal(table, looks.tone_curve(gain.item(), contrast.item(), gamma.item()))
+    assert len({table.tobytes() for table in tables}) == 32
+    gains = 1 + 0.5 * draws[0]
+    assert gains.min() >= 0.5 and gains.max() <= 1.5 and gains.max() - gains.min() > 0.5
+
+
+def test_a_normalising_encoder_reads_a_gain_or_contrast_change_as_the_same_image():
+    """With normalise_image the features of an image and of the image at twice the exposure (exact in
+    integers, no clipping) or with its contrast halved about mid-grey agree; without, they do not."""
+    torch.manual_seed(0)
+    image = torch.randint(10, 60, (2, 128, 128, 1), dtype=torch.uint8) * 2   # even levels: halving is exact
+    brighter, flatter = image * 2, image // 2 + 64
+    normalising, plain = ConvEncoder((4, 4, 4), 128, 2, normalise=True), ConvEncoder((4, 4, 4), 128, 2)
+    plain.load_state_dict(normalising.state_dict())
+    with torch.no_grad():
+        for changed in (brighter, flatter):
+            torch.testing.assert_close(normalising(changed), normalising(image), rtol=1e-3, atol=1e-3)
+            assert not torch.allclose(plain(changed), plain(image), rtol=1e-3, atol=1e-3)
+
+
 def test_downsampling_encodes_the_average_pooled_image():
     """downsample=2 is the same encoder run on the 2x2-averaged 64x64 image."""
     torch.manual_seed(0)
@@ -327,7 +359,9 @@ def test_saved_configs_must_match_the_agent_options_exactly():
     (dict(tau=float("nan")), "tau must be a finite number"), (dict(update_every=0), "update_every must be > 0"),
     (dict(gamma=1.5), r"gamma must be in \[0, 1\]"), (dict(critic_input="pixels"), "critic_input must be one of"),
     (dict(conv_channels=(8, -1)), "tuple of positive integers"), (dict(batch_size=2.5), "batch_size must be a int"),
-    (dict(lr_actor=-1e-4), "lr_actor must be a finite number >= 0"), (dict(frame_stack=0), "frame_stack must be > 0")])
+    (dict(lr_actor=-1e-4), "lr_actor must be a finite number >= 0"), (dict(frame_stack=0), "frame_stack must be > 0"),
+    (dict(augment_tone=1.5), r"augment_tone must be in \[0, 1\]"), (dict(history_stride=0), "history_stride must be > 0"),
+    (dict(actor_sensors=1), "actor_sensors must be a bool")])
 def test_agent_options_are_refused_outside_their_range(bad, message):
     with pytest.raises(ValueError, match=message):
         preset("fast", **bad)

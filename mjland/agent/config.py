@@ -77,6 +77,14 @@ class Config:
     dagger_updates: int = 1000          # behaviour-cloning updates per round
     # Image augmentation: random shift by up to this many pixels (0 = off).
     augment_pad: int = 0
+    # Camera-response jitter of strength a (0 = off): each sampled image stack the actor learns from goes
+    # through the tone curve of `mjland.sim.looks` with gain and contrast drawn in [1 - a, 1 + a] and
+    # gamma in [1 / (1 + a), 1 + a] (a = 0.5: the photometric sweep's gain 0.5-1.5, contrast 0.5-1.5).
+    augment_tone: float = 0.0
+    # Each image of a stack standardised to zero mean and unit spread over its pixels before the first
+    # convolution: the encoder then reads a gain or contrast change of the camera (short of clipping) as
+    # the same image.
+    normalise_image: bool = False
     # Polyak averaging of the actor's weights (0 = off): a copy moved this fraction towards the actor
     # after every actor step. When on, evaluations fly the average and policy files hold it, which
     # smooths the swings of the latest updates (exploration still flies the actor itself).
@@ -90,7 +98,7 @@ class Config:
 CHOICES = dict(critic_input=("image", "state"))
 POSITIVE = {"frame_stack", "history_stride", "downsample", "batch_size", "n_step", "policy_delay", "replay_capacity", "update_every",
             "dagger_episodes", "lr_actor", "lr_critic", "tau", "conv_channels", "actor_hidden", "critic_hidden"}
-FRACTIONS = {"gamma", "tau", "actor_average_tau"}
+FRACTIONS = {"gamma", "tau", "actor_average_tau", "augment_tone"}
 
 
 def check_field(name: str, value) -> None:
@@ -134,7 +142,7 @@ PRESETS["recipe"] = dataclasses.replace(PRESETS["dagger"], bc_weight=40.0, ou_si
 PRESETS["sensors"] = dataclasses.replace(PRESETS["recipe"], actor_sensors=True, frame_stack=4, history_stride=3)
 DEFAULT_PRESET = "recipe"
 # Options added after files of this format were first written, with the value those files used.
-ADDED_OPTIONS = dict(history_stride=1, actor_sensors=False)
+ADDED_OPTIONS = dict(history_stride=1, actor_sensors=False, augment_tone=0.0, normalise_image=False)
 
 
 def from_saved(saved: dict) -> Config:

@@ -14,6 +14,7 @@ from torch.nn import functional as F
 
 from mjland.agent.networks import Actor, ConvEncoder, ImageCritic, StateCritic
 from mjland.agent.noise import OrnsteinUhlenbeck
+from mjland.sim.looks import tone_curve
 from mjland.sim.rendering import IMAGE_SIZE
 
 
@@ -33,14 +34,30 @@ def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> 
     return torch.stack(crops).permute(0, 2, 3, 1).to(images.dtype)
 
 
+def tone_jitter(images: torch.Tensor, strength: float, generator: torch.Generator) -> torch.Tensor:
+    """Each (B, H, W, C) uint8 image stack through its own camera tone curve (`looks.tone_curve`), with
+    gain and contrast drawn uniformly in [1 - strength, 1 + strength] and gamma log-uniformly in
+    [1 / (1 + strength), 1 + strength]: the exposure swings a real camera meets between frames of data."""
+    draws = torch.rand(3, len(images), 1, generator=generator, dtype=torch.float64).numpy() * 2.0 - 1.0
+    tables = torch.as_tensor(tone_curve(1.0 + strength * draws[0], 1.0 + strength * draws[1],
+                                        (1.0 + strength) ** draws[2]), device=images.device)
+    levels = images.reshape(len(images), -1).long()
+    return torch.gather(tables, 1, levels).reshape(images.shape)
+
+
+def build_encoder(config) -> ConvEncoder:
+    """The image encoder of `config`'s networks."""
+    return ConvEncoder(config.conv_channels, IMAGE_SIZE, config.downsample, config.frame_stack,
+                       config.normalise_image)
+
+
 def sensor_readings(config) -> int:
     """The sensor readings an observation of `config`'s actor holds: one per image, or none."""
     return config.frame_stack if config.actor_sensors else 0
 
 
 def build_actor(config, minimum, maximum) -> Actor:
-    encoder = ConvEncoder(config.conv_channels, IMAGE_SIZE, config.downsample, config.frame_stack)
-    return Actor(encoder, config.actor_hidden, minimum, maximum, sensor_readings(config))
+    return Actor(build_encoder(config), config.actor_hidden, minimum, maximum, sensor_readings(config))
 
 
 class DDPG:
@@ -75,8 +92,7 @@ class DDPG:
     def _critic(self, state_dim, action_dim):
         if self.config.critic_input == "state":
             return StateCritic(state_dim, self.config.critic_hidden, action_dim)
-        encoder = ConvEncoder(self.config.conv_channels, IMAGE_SIZE, self.config.downsample, self.config.frame_stack)
-        return ImageCritic(encoder, self.config.critic_hidden, action_dim, sensor_readings(self.config))
+        return ImageCritic(build_encoder(self.config), self.config.critic_hidden, action_dim, sensor_readings(self.config))
 
     # -- acting ------------------------------------------------------------------------
     @property
@@ -112,6 +128,8 @@ class DDPG:
         if self.config.augment_pad:
             for key in ("image", "next_image"):
                 out[key] = random_shift(out[key], self.config.augment_pad, self.generator).to(self.device)
+        if self.config.augment_tone:   # what the actor learns from (the TD target's next images stay as seen)
+            out["image"] = tone_jitter(out["image"], self.config.augment_tone, self.generator)
         return out
 
     @staticmethod

@@ -25,10 +25,12 @@ from mjland.sim.sensors import TYPICAL_READING
 
 class ConvEncoder(nn.Module):
     """3 x [conv 5x5 stride 2 -> max-pool 2x2 -> ReLU]; optional 2x2 average downsampling first.
-    `frames` stacked greyscale images enter as that many input channels."""
+    `frames` stacked greyscale images enter as that many input channels; with `normalise`, each is
+    standardised over its pixels (zero mean, unit spread) after the downsampling."""
 
-    def __init__(self, channels=(32, 32, 32), image_size=128, downsample=1, frames=1):
+    def __init__(self, channels=(32, 32, 32), image_size=128, downsample=1, frames=1, normalise=False):
         super().__init__()
+        self.normalise = normalise
         layers, in_channels = [], frames
         for out_channels in channels:
             layers += [nn.Conv2d(in_channels, out_channels, 5, stride=2, padding=2), nn.MaxPool2d(2), nn.ReLU()]
@@ -43,6 +45,9 @@ class ConvEncoder(nn.Module):
         x = image.permute(0, 3, 1, 2).float() / 255.0       # (B, H, W, k) uint8 -> (B, k, H, W) float
         if self.downsample > 1:
             x = F.avg_pool2d(x, self.downsample)
+        if self.normalise:   # a spread under one grey level is not amplified into noise
+            mean, spread = x.mean((2, 3), keepdim=True), x.std((2, 3), keepdim=True)
+            x = (x - mean) / spread.clamp_min(1.0 / 255.0)
         return self.net(x).flatten(1)
 
 

@@ -357,17 +357,18 @@ def mount_quaternion(mount: np.ndarray, look: Look) -> np.ndarray:
 
 # -- the camera's response: motion blur, sensor noise, tone curve ----------------------------
 
-def tone_curve(gain: float, contrast: float, gamma: float) -> np.ndarray:
+def tone_curve(gain, contrast, gamma) -> np.ndarray:
     """The camera's response as a lookup table (256,) uint8 on grey levels, rounded half to even.
 
     Exposure gain (saturating at 255), then contrast about mid-grey (c v + (1 - c) 127.5), then
     gamma (255 (v/255)^gamma: above 1 darkens the mid-tones). Gain 1, contrast 1, gamma 1 is the
-    identity, exactly.
+    identity, exactly. Arrays of parameters of shape (B, 1) give B tables, (B, 256).
     """
-    level = np.minimum(gain * np.arange(256.0), 255.0)
-    level = np.clip(contrast * level + (1.0 - contrast) * MID_GREY, 0.0, 255.0)
-    if gamma != 1.0:
-        level = 255.0 * (level / 255.0) ** gamma
+    gamma = np.asarray(gamma, float)
+    level = np.minimum(np.asarray(gain, float) * np.arange(256.0), 255.0)
+    level = np.clip(contrast * level + (1.0 - np.asarray(contrast, float)) * MID_GREY, 0.0, 255.0)
+    if np.any(gamma != 1.0):
+        level = np.where(gamma == 1.0, level, 255.0 * (level / 255.0) ** gamma)
     return np.rint(level).astype(np.uint8)
 
 

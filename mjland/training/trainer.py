@@ -479,7 +479,8 @@ def read_init_policy(path: str, config: Config) -> dict:
     read the newest of `config.frame_stack` images as it read its own (`networks.widen_frame_stack`).
     """
     policy = ckpt.load_policy_file(path)
-    network = ("conv_channels", "downsample", "frame_stack", "history_stride", "actor_sensors", "actor_hidden")
+    network = ("conv_channels", "downsample", "normalise_image", "frame_stack", "history_stride", "actor_sensors",
+               "actor_hidden")
     theirs, mine = ({k: getattr(c, k) for k in network} for c in (policy["config"], config))
     if theirs["frame_stack"] < mine["frame_stack"] and not (theirs["actor_sensors"] or mine["actor_sensors"]):
         theirs["frame_stack"] = mine["frame_stack"]
