@@ -1,14 +1,23 @@
 """Headless GL for the tests (EGL first, OSMesa as fallback, chosen before mujoco is imported), and one
 torch thread per test process."""
 
+import getpass
 import os
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
 _PROBE = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"1\"/>"
           "</worldbody></mujoco>'); r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); r.render()")
+
+# Mesa's shader cache, in a temporary folder (the home may be read-only): with the cache off, llvmpipe
+# compiled the same shaders again for each environment's first frame, about 1 CPU-s of every `mjland.load`
+# that renders. Set before the probe below, so it and every test subprocess inherit it.
+os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "false")
+os.environ.setdefault("MESA_SHADER_CACHE_DIR",
+                      os.path.join(tempfile.gettempdir(), f"mjland-tests-mesa-shader-cache-{getpass.getuser()}"))
 
 
 def _pick_backend():
@@ -24,7 +33,6 @@ def _pick_backend():
 GL_BACKEND = _pick_backend()
 os.environ["MUJOCO_GL"] = GL_BACKEND
 os.environ.setdefault("PYOPENGL_PLATFORM", GL_BACKEND)
-os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
 # The tests' networks are tiny: a second intra-op thread buys nothing there, and on a busy machine its
 # spin-waiting made one test ten times slower. Set before torch loads, so test subprocesses inherit it.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
