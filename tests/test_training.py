@@ -45,8 +45,17 @@ def _train(settings, config, logdir, resume=False):
     return trainer.train(settings, config, str(logdir), resume=resume, progress=_quiet())
 
 
-def test_resumed_run_matches_an_uninterrupted_one(tmp_path):
-    whole = _train(_settings(steps=160), _config(), tmp_path / "whole")
+@pytest.fixture(scope="module")
+def whole_run(tmp_path_factory):
+    """An uninterrupted run of 160 env steps, and its directory: what the resumed, the killed and
+    resumed, and the num_envs=1 runs must each repeat (their tests share one worker, so it flies once)."""
+    logdir = tmp_path_factory.mktemp("whole") / "whole"
+    return _train(_settings(steps=160), _config(), logdir), str(logdir)
+
+
+@pytest.mark.xdist_group("whole_run")
+def test_resumed_run_matches_an_uninterrupted_one(whole_run, tmp_path):
+    whole, _ = whole_run
     _train(_settings(steps=60), _config(), tmp_path / "split")
     resumed = _train(_settings(steps=160), _config(), tmp_path / "split", resume=True)
     assert resumed.step == whole.step and resumed.agent.updates == whole.agent.updates
@@ -75,11 +84,11 @@ def _logged(logdir):
                 if not name.endswith("_per_s")]
 
 
-def test_resume_after_a_kill_logs_each_step_once(tmp_path, monkeypatch):
+@pytest.mark.xdist_group("whole_run")
+def test_resume_after_a_kill_logs_each_step_once(whole_run, tmp_path, monkeypatch):
     """A kill between checkpoints leaves rows past the last one; the resumed run drops them and logs
     those steps again, so its metrics.csv is an uninterrupted run's."""
-    whole = str(tmp_path / "whole")
-    _train(_settings(steps=140), _config(), whole)
+    _, whole = whole_run
     killed = str(tmp_path / "killed")
     save, saves = trainer.Trainer.save, []
 
@@ -90,10 +99,10 @@ def test_resume_after_a_kill_logs_each_step_once(tmp_path, monkeypatch):
         save(self, wall)
     monkeypatch.setattr(trainer.Trainer, "save", save_then_die_at_the_second)
     with pytest.raises(KeyboardInterrupt):
-        _train(_settings(steps=140), _config(), killed)
+        _train(_settings(steps=160), _config(), killed)
     monkeypatch.setattr(trainer.Trainer, "save", save)
     assert max(int(row[0]) for row in _logged(killed)) > saves[0]   # rows past the checkpoint
-    _train(_settings(steps=140), _config(), killed, resume=True)
+    _train(_settings(steps=160), _config(), killed, resume=True)
     assert _logged(killed) == _logged(whole)
 
 
@@ -487,7 +496,8 @@ def test_a_resume_removes_what_a_kill_left_beside_the_checkpoint(tmp_path):
 def test_the_default_preset_learns_its_teacher_where_an_untrained_actor_does_not(tmp_path):
     """A short `recipe` warm start (demonstrations and cloning, tiny networks) brings the actor's
     commands on a fresh autopilot landing well closer to the autopilot's than an untrained actor's."""
-    config = preset("recipe", **dict(TINY, demo_episodes=3, bc_pretrain_updates=400, dagger_iterations=0,
+    # 100 cloning updates: the error ratio measured 0.041 (0.037 with 400), against the 0.5 asserted.
+    config = preset("recipe", **dict(TINY, demo_episodes=3, bc_pretrain_updates=100, dagger_iterations=0,
                                      lr_actor=1e-3))
     run = _train(_settings(steps=1, agent="recipe"), config, tmp_path / "run")
     untrained = DDPG(config, run.env.action_spec(), STATE_SIZE, seed=0)
@@ -525,6 +535,7 @@ def two_worker_run(tmp_path_factory):
     return _train(_settings(steps=160, num_envs=2), _config(), logdir), str(logdir)
 
 
+@pytest.mark.xdist_group("two_worker_run")   # one worker flies the fixture once (pytest -n)
 def test_num_envs_2_is_reproducible(two_worker_run, tmp_path):
     whole, logdir = two_worker_run
     again = _train(_settings(steps=160, num_envs=2), _config(), tmp_path / "again")
@@ -532,15 +543,16 @@ def test_num_envs_2_is_reproducible(two_worker_run, tmp_path):
     assert workers.seeds(0, 0) != workers.seeds(0, 1) != workers.seeds(1, 1)   # each worker its own draws
 
 
-def test_num_envs_1_is_the_in_process_run(tmp_path, monkeypatch):
+@pytest.mark.xdist_group("whole_run")
+def test_num_envs_1_is_the_in_process_run(whole_run, tmp_path, monkeypatch):
     """With one env nothing changes: no worker process, the weights and metrics of the default run."""
-    default = _train(_settings(), _config(), tmp_path / "default")
+    default, default_logdir = whole_run
 
     def no_processes(specs):
         raise AssertionError("num_envs=1 started env workers")
     monkeypatch.setattr(workers, "EnvWorkers", no_processes)
-    one = _train(_settings(num_envs=1), _config(), tmp_path / "one")
-    _same_run(default, one, tmp_path / "default", tmp_path / "one")
+    one = _train(_settings(steps=160, num_envs=1), _config(), tmp_path / "one")
+    _same_run(default, one, default_logdir, tmp_path / "one")
 
 
 def _episode_slots(replay):
@@ -568,6 +580,7 @@ def test_workers_feed_whole_labelled_episodes_at_the_presets_update_ratio(tmp_pa
         np.testing.assert_allclose(run.replay._label[first:first + steps], expected, atol=1e-6)
 
 
+@pytest.mark.xdist_group("two_worker_run")
 def test_a_run_with_workers_resumes_exactly_and_only_with_its_num_envs(two_worker_run, tmp_path):
     """The checkpoint keeps the workers' unfinished episodes (start state and actions); the resumed run
     flies them again and continues as the uninterrupted run did. Another num_envs is refused."""
