@@ -27,7 +27,6 @@ from absl import flags
 
 from mjland import cli
 from mjland import evaluate as evaluation
-from mjland.agent.checkpoint import load_policy_file
 from mjland.agent.config import from_saved, preset
 from mjland.files import atomic_write, atomic_write_json, read_json
 from mjland.training.settings import RunSettings
@@ -150,6 +149,7 @@ def ship(run: str, name: str) -> list:
     if not os.path.exists(source):
         raise ValueError(f"{source}: no such file (has the run made a validation?)")
     flags_json = read_json(os.path.join(run, "flags.json"), "flags.json")
+    from mjland.agent.checkpoint import load_policy_file   # torch: not imported for a flag error
     policy = load_policy_file(source)
     curve = read_curve(run)
     target = policy_path(name)

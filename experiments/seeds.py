@@ -23,10 +23,8 @@ from absl import flags
 from mjland import cli
 from mjland.bench import markdown_table
 from mjland import evaluate as evaluation
-from mjland.agent.checkpoint import load_policy_file
 from mjland.files import atomic_write, atomic_write_json, read_json
 from mjland.training import rundir
-from experiments import sweep
 from experiments.results import PAPER, REPORT_SEED
 
 REPORT_MD, REPORT_JSON, REPORT_PNG = "seeds.md", "seeds.json", "seeds_curves.png"
@@ -69,6 +67,8 @@ def fly(path: str, task: str, episodes: int, seed: int) -> dict:
 def run_row(path: str, episodes: int, seed: int, flown: dict, progress=print) -> dict:
     """One run's row: its training summary (`experiments.sweep.trial_summary`) and its policy's flights,
     reusing `flown` (an earlier report's row) when it flew the same policy on the same starts."""
+    from experiments import sweep   # here, with torch: a flag error needs neither
+    from mjland.agent.checkpoint import load_policy_file
     row = sweep.trial_summary(path)
     policy_step = load_policy_file(os.path.join(path, rundir.RESULT))["step"]
     key = dict(policy_step=policy_step, report_episodes=episodes, report_seed=seed)
@@ -87,6 +87,7 @@ def run_row(path: str, episodes: int, seed: int, flown: dict, progress=print) ->
 
 def group_rows(rows: list) -> list:
     """Per task and preset: the seeds, the median and worst seed's landed rate, the marks met, wall-clock."""
+    from experiments import sweep
     groups = {}
     for row in rows:
         groups.setdefault((row["task"], row["agent"]), []).append(row)
@@ -140,6 +141,7 @@ def markdown(report: dict) -> str:
 
 def write_report(paths: list, out: str, episodes: int, seed: int, command: str, progress=print) -> dict:
     """Flies (or reads back) every run, writes seeds.md, seeds.json and seeds_curves.png in `out`."""
+    from experiments import sweep
     os.makedirs(out, exist_ok=True)
     earlier_path = os.path.join(out, REPORT_JSON)
     earlier = {}

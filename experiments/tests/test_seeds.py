@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from experiments import seeds
+from experiments import seeds, sweep
 from mjland import evaluate as evaluation
 from mjland.agent.config import preset
 from mjland.training import trainer
@@ -40,7 +40,7 @@ def test_each_run_flies_its_chosen_policy_on_the_report_starts_and_is_not_flown_
     assert row["flights"]["starts"] == evaluation.evaluate_policy("land_case1", policy, 2, 100, perturb=True)["summary"]
     assert row["flights"]["fixed"]["land_case1"] == evaluation.evaluate_policy("land_case1", policy, 1, 100)["summary"]
     assert row["landings"] == round(row["flights"]["starts"]["success_rate"] * 2)
-    assert row["landed_ci"] == seeds.sweep.wilson_interval(row["landings"], 2)
+    assert row["landed_ci"] == sweep.wilson_interval(row["landings"], 2)
     for name in (seeds.REPORT_MD, seeds.REPORT_JSON, seeds.REPORT_PNG):
         assert os.path.getsize(tmp_path / name) > 0
     assert "land_case1-paper-seed1" in (tmp_path / seeds.REPORT_MD).read_text()
