@@ -77,21 +77,31 @@ def test_autopilot_intercept_stays_inside_the_yaw_border(bounded, monkeypatch):
         assert outcome["terminated_by"] == "attitude_border"
 
 
-def test_gust_adjusted_approach_lands_more_in_light_turbulence():
+def _light_turbulence_flights(episodes, **autopilot):
+    """The outcomes of the autopilot (`Autopilot(env, **autopilot)`) on the first `episodes` seeded
+    land_random starts and gust streams of light turbulence."""
+    from mjland.autopilot import Autopilot
+    from mjland.sim import turbulence
+    env = mjland.load("land_random", seed=0, state=True, image_pipeline=None, weather=mjland.Weather(turbulence="light"))
+    assert env.task.turbulence_w20 == pytest.approx(turbulence.LEVELS["light"])
+    pilot = Autopilot(env, **autopilot)
+    return [fly(env, pilot)[0] for _ in range(episodes)]
+
+
+@pytest.fixture(scope="module")
+def told_light_turbulence():
+    """The autopilot told the turbulence (its default) on 60 light-turbulence starts: the first 30 are
+    the gust-adjusted approach's, all 60 the ground L1's (their tests share a worker: it flies once)."""
+    return _light_turbulence_flights(60)
+
+
+@pytest.mark.xdist_group("told_light_turbulence")
+def test_gust_adjusted_approach_lands_more_in_light_turbulence(told_light_turbulence):
     """Told the turbulence (W20), the autopilot flies final faster, keeps power in the flare and tracks
     the centreline tighter in the float; on the same seeded starts and gust streams that lands more than
     its still-air law, which ignores the report."""
-    from mjland.autopilot import Autopilot
-    from mjland.sim import turbulence
-
-    def landed(assumed_w20):
-        env = mjland.load("land_random", seed=0, state=True, image_pipeline=None,
-                          weather=mjland.Weather(turbulence="light"))
-        assert env.task.turbulence_w20 == pytest.approx(turbulence.LEVELS["light"])
-        policy = Autopilot(env, assumed_w20=assumed_w20)
-        return sum(fly(env, policy)[0]["landed"] for _ in range(30))
-
-    adjusted, still_air_law = landed(None), landed(0.0)
+    adjusted = sum(o["landed"] for o in told_light_turbulence[:30])   # assumed_w20=None: the report's W20
+    still_air_law = sum(o["landed"] for o in _light_turbulence_flights(30, assumed_w20=0.0))
     assert adjusted >= still_air_law + 4, (adjusted, still_air_law)
 
 
@@ -131,21 +141,19 @@ def test_autopilot_reads_each_episodes_turbulence_at_its_start():
     assert seen == {True, False}
 
 
-def test_tighter_ground_l1_keeps_the_float_on_the_centreline_in_side_gusts(monkeypatch):
+@pytest.mark.xdist_group("told_light_turbulence")
+def test_tighter_ground_l1_keeps_the_float_on_the_centreline_in_side_gusts(told_light_turbulence, monkeypatch):
     """Below GROUND_L1_HEIGHT in turbulence the L1 distance shortens: on the same seeded light-turbulence
     starts and gust streams, fewer touchdowns end more than 0.5 m off the centreline than with one L1."""
     from mjland.autopilot import Autopilot
 
-    def lateral_misses_and_landings():
-        env = mjland.load("land_random", seed=0, state=True, image_pipeline=None,
-                          weather=mjland.Weather(turbulence="light"))
-        pilot = Autopilot(env)
-        outcomes = [fly(env, pilot)[0] for _ in range(60)]
+    def lateral_misses_and_landings(outcomes):
         return sum("lateral" in (o["missed_limits"] or []) for o in outcomes), sum(o["landed"] for o in outcomes)
 
-    tight = lateral_misses_and_landings()   # measured: 3 lateral misses, 52 landed; with one L1 11 and 36
+    # Measured: 3 lateral misses and 52 landed; with one L1 11 and 36.
+    tight = lateral_misses_and_landings(told_light_turbulence)
     monkeypatch.setattr(Autopilot, "GROUND_L1", Autopilot.L1)
-    one_l1 = lateral_misses_and_landings()
+    one_l1 = lateral_misses_and_landings(_light_turbulence_flights(60))
     assert tight[0] + 4 <= one_l1[0] and tight[1] > one_l1[1], (tight, one_l1)
 
 
