@@ -6,6 +6,7 @@ import dataclasses
 import io
 import json
 import os
+import shutil
 
 import dm_env
 import numpy as np
@@ -129,9 +130,18 @@ def test_bad_settings_are_refused_before_the_run_directory_exists(tmp_path):
     assert not logdir.exists()
 
 
-def test_a_resume_that_fails_changes_no_file(tmp_path):
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """A finished run of 30 env steps, and its directory: the file of the init_policy tests, and what
+    the failed-resume and NaN tests copy and resume (their tests share a worker, so it flies once)."""
+    logdir = tmp_path_factory.mktemp("short") / "run"
+    return _train(_settings(steps=30), _config(), logdir), str(logdir)
+
+
+@pytest.mark.xdist_group("short_run")
+def test_a_resume_that_fails_changes_no_file(short_run, tmp_path):
     logdir = tmp_path / "run"
-    _train(_settings(steps=30), _config(), logdir)
+    shutil.copytree(short_run[1], logdir)   # as `_train(_settings(steps=30), _config(), logdir)` left it
     with pytest.raises(ValueError, match="already holds a run with a checkpoint"):
         _train(_settings(steps=30), _config(), logdir)
     with pytest.raises(ValueError, match="seed: saved 0, now 1"):
@@ -218,9 +228,10 @@ def test_a_full_disk_leaves_no_temporary_file_and_says_so(tmp_path, monkeypatch)
     assert os.listdir(tmp_path) == ["flags.json"] and json.loads(target.read_text()) == {"kept": True}
 
 
-def test_nan_stops_training_with_an_accurate_note_on_the_checkpoint(tmp_path, monkeypatch):
+@pytest.mark.xdist_group("short_run")
+def test_nan_stops_training_with_an_accurate_note_on_the_checkpoint(short_run, tmp_path, monkeypatch):
     logdir = str(tmp_path / "run")
-    _train(_settings(steps=60), _config(), logdir)
+    shutil.copytree(short_run[1], logdir)
     saved = open(os.path.join(logdir, "checkpoint.pt"), "rb").read()
     step = ckpt.load_checkpoint(os.path.join(logdir, "checkpoint.pt"))["step"]
     monkeypatch.setattr(DDPG, "update", lambda self, batch, demos=None: {"critic_loss": float("nan")})
@@ -346,9 +357,10 @@ def _fresh_trainer(settings, config, path):
     return trainer.Trainer(settings, config, run, _quiet())
 
 
-def test_init_policy_starts_the_actor_from_a_trained_one(tmp_path):
-    first = _train(_settings(steps=30), _config(), tmp_path / "first")
-    shipped = str(tmp_path / "first" / "policy_last.pt")
+@pytest.mark.xdist_group("short_run")
+def test_init_policy_starts_the_actor_from_a_trained_one(short_run, tmp_path):
+    first, logdir = short_run
+    shipped = os.path.join(logdir, "policy_last.pt")
     averaging = dataclasses.replace(_config(), actor_average_tau=0.01)
     tuned = _fresh_trainer(_settings(steps=30), averaging, tmp_path / "tuned")
     tuned.load_actor(shipped)
@@ -366,9 +378,9 @@ def test_init_policy_starts_the_actor_from_a_trained_one(tmp_path):
     assert not (tmp_path / "wider").exists() and not (tmp_path / "none").exists()
 
 
-def test_init_policy_widens_a_shorter_frame_stack_to_act_as_it_did(tmp_path):
-    _train(_settings(steps=30), _config(), tmp_path / "first")
-    single = str(tmp_path / "first" / "policy_last.pt")
+@pytest.mark.xdist_group("short_run")
+def test_init_policy_widens_a_shorter_frame_stack_to_act_as_it_did(short_run, tmp_path):
+    single = os.path.join(short_run[1], "policy_last.pt")
     stacked = dataclasses.replace(_config(), frame_stack=3)
     tuned = _fresh_trainer(_settings(steps=30), stacked, tmp_path / "tuned")
     tuned.load_actor(single)
