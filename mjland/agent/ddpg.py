@@ -109,18 +109,20 @@ class DDPG:
     def act(self, image: np.ndarray, explore: bool, sensors: np.ndarray = None) -> np.ndarray:
         """Six commands for one (128, 128, frame_stack) uint8 image stack (and its sensor history, as
         `History` gives them): the exploring actor with OU noise added, or else the deployed actor."""
-        actor = self.actor if explore else self.deployed_actor
-        with torch.no_grad():
-            action = actor(*self.observation_tensors(image[None], None if sensors is None else sensors[None]))
-            action = action[0].cpu().numpy()
-        if explore:
-            action = action + self.noise() * (self.maximum - self.minimum) / 2
-        return np.clip(action, self.minimum, self.maximum)
+        return self.act_batch(image[None], [self.noise] if explore else None,
+                              None if sensors is None else sensors[None])[0]
 
-    def observation_tensors(self, images: np.ndarray, sensors: np.ndarray = None) -> tuple:
-        """The actor's inputs on the device from a batch of image stacks and sensor histories."""
-        return (torch.as_tensor(images, device=self.device),
-                None if sensors is None else torch.as_tensor(sensors, device=self.device))
+    def act_batch(self, images: np.ndarray, noises=None, sensors: np.ndarray = None) -> np.ndarray:
+        """Commands (B, 6) for a batch of image stacks (and sensor histories): with `noises`, one
+        `OrnsteinUhlenbeck` per row, the exploring actor with each row's noise added; else the deployed
+        actor. Clipped to the action bounds."""
+        actor = self.deployed_actor if noises is None else self.actor
+        with torch.no_grad():
+            commands = actor(torch.as_tensor(images, device=self.device),
+                             None if sensors is None else torch.as_tensor(sensors, device=self.device)).cpu().numpy()
+        if noises is not None:
+            commands = commands + np.stack([noise() for noise in noises]) * (self.maximum - self.minimum) / 2
+        return np.clip(commands, self.minimum, self.maximum)
 
     # -- learning ----------------------------------------------------------------------
     def _tensors(self, batch: dict) -> dict:

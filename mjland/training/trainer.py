@@ -398,16 +398,13 @@ class Trainer:
 
     def _explore(self) -> list:
         """One command per worker: uniform random before learning_starts, else the exploring actor on the
-        workers' observations at once, each with its worker's noise (as `DDPG.act` adds it)."""
+        workers' observations at once, each with its worker's noise."""
         agent = self.agent
         if self.step < self.config.learning_starts:
             return [self.rng.uniform(agent.minimum, agent.maximum).astype(np.float32) for _ in self.lanes]
         images, sensors = zip(*(lane.observation for lane in self.lanes))
-        with torch.no_grad():
-            commands = agent.actor(*agent.observation_tensors(
-                np.stack(images), None if sensors[0] is None else np.stack(sensors))).cpu().numpy()
-        actions = [np.clip(command + lane.noise() * (agent.maximum - agent.minimum) / 2, agent.minimum, agent.maximum)
-                   for command, lane in zip(commands, self.lanes)]
+        actions = list(agent.act_batch(np.stack(images), [lane.noise for lane in self.lanes],
+                                       None if sensors[0] is None else np.stack(sensors)))
         self._check_command(actions)
         return actions
 
