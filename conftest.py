@@ -42,6 +42,15 @@ os.environ.setdefault("PYOPENGL_PLATFORM", GL_BACKEND)
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
+# Modules of long tests (training runs, the experiments' reports and probes), run first: a worker's queue
+# then ends with short tests, not with one the other worker waits for.
+SLOW_FIRST = ("experiments/tests/", "tests/test_training.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    items.sort(key=lambda item: not item.nodeid.startswith(SLOW_FIRST))   # stable: modules stay together
+
+
 def pytest_report_header(config):
     return f"MUJOCO_GL={GL_BACKEND}"
 
