@@ -19,7 +19,7 @@ os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "false")
 os.environ.setdefault("MESA_SHADER_CACHE_DIR",
                       os.path.join(tempfile.gettempdir(), f"mjland-tests-mesa-shader-cache-{getpass.getuser()}"))
 # llvmpipe still JIT-compiles some code for each new GL context (the cache does not hold it): without
-# LLVM's optimisation passes that took about a third less CPU, with the same pixels (checked on every task,
+# LLVM's optimisation passes that took about a quarter less CPU, with the same pixels (checked on every task,
 # the looks and a video's chase view).
 os.environ.setdefault("GALLIVM_PERF", "nopt")
 
