@@ -16,8 +16,8 @@ first frame of the next episode is never paired with it. n-step returns are buil
 by following the chain of valid transitions.
 
 Bytes per transition = H*W*C + 4*action_dim + 4 + 4 + 4*state_dim + 4*label_dim + 4*sensor_dim + 1. At the
-default shapes
-(128x128x1 frames, 6 actions, no labels or sensors) that is 16,384 + 24 + 4 + 4 + 84 + 1 = 16,501 B with state_dim=21
+default shapes (128x128x1 frames, 6 actions, no labels or sensors) that is 16,384 + 24 + 4 + 4 + 84 + 1 =
+16,501 B with state_dim=21
 (16,417 B without state): about 1.65 GB per 100k transitions. Storing the frame once instead of
 as obs + next_obs halves the image memory, and uint8 instead of float32 quarters it again.
 """
@@ -299,7 +299,7 @@ class ImageReplay:
             gamma: per-step discount factor.
             frame_stack: images per observation k: each image and next_image is the frame with the
                 k - 1 before it in its episode, oldest first along the last axis, the episode's
-                first frame standing in for frames before it (as `FrameStack` does while acting;
+                first frame standing in for frames before it (as `History` does while acting;
                 where the ring has overwritten an episode's start, its oldest kept frame does).
             stride: slots between two stacked frames (and sensor readings), as `History` keeps them.
 
