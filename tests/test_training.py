@@ -391,7 +391,7 @@ def test_init_policy_widens_a_shorter_frame_stack_to_act_as_it_did(short_run, tm
     for _ in range(2):
         timestep = env.step(old(timestep))
         frames.append(timestep.observation["image"])
-    stack = np.concatenate(frames, axis=-1)                # oldest first, as FrameStack builds it
+    stack = np.concatenate(frames, axis=-1)                # oldest first, as History builds it
     assert tuned.agent.actor.encoder.net[0].in_channels == 3
     with torch.no_grad():
         widened = tuned.agent.actor(torch.as_tensor(stack[None]))[0].numpy()
