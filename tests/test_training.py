@@ -46,26 +46,41 @@ def _train(settings, config, logdir, resume=False):
     return trainer.train(settings, config, str(logdir), resume=resume, progress=_quiet())
 
 
+def _no_env_workers(specs):
+    raise AssertionError("num_envs=1 started env workers")
+
+
 @pytest.fixture(scope="module")
 def whole_run(tmp_path_factory):
-    """An uninterrupted run of 160 env steps, and its directory: what the resumed, the killed and
-    resumed, and the num_envs=1 runs must each repeat (their tests share one worker, so it flies once)."""
+    """An uninterrupted run of 160 env steps with num_envs=1 (the default) and env worker processes
+    forbidden, and its directory: what the resumed and the killed and resumed default runs must each
+    repeat (their tests share one worker, so it flies once)."""
     logdir = tmp_path_factory.mktemp("whole") / "whole"
-    return _train(_settings(steps=160), _config(), logdir), str(logdir)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(workers, "EnvWorkers", _no_env_workers)
+        return _train(_settings(steps=160, num_envs=1), _config(), logdir), str(logdir)
+
+
+@pytest.fixture(scope="module")
+def resumed_run(tmp_path_factory):
+    """A default run of 60 env steps resumed to 160, and its directory (also the num_envs=1 test's
+    default run: one run for both, not a second uninterrupted one)."""
+    logdir = tmp_path_factory.mktemp("split") / "split"
+    _train(_settings(steps=60), _config(), logdir)
+    return _train(_settings(steps=160), _config(), logdir, resume=True), str(logdir)
 
 
 @pytest.mark.xdist_group("whole_run")
-def test_resumed_run_matches_an_uninterrupted_one(whole_run, tmp_path):
+def test_resumed_run_matches_an_uninterrupted_one(whole_run, resumed_run):
     whole, _ = whole_run
-    _train(_settings(steps=60), _config(), tmp_path / "split")
-    resumed = _train(_settings(steps=160), _config(), tmp_path / "split", resume=True)
+    resumed, split = resumed_run
     assert resumed.step == whole.step and resumed.agent.updates == whole.agent.updates
     for a, b in zip(whole.agent.actor.parameters(), resumed.agent.actor.parameters()):
         assert torch.equal(a, b)
-    policy = ckpt.load_policy_file(str(tmp_path / "split" / "policy_last.pt"))
+    policy = ckpt.load_policy_file(os.path.join(split, "policy_last.pt"))
     assert policy["config"] == _config()
     env = mjland.load("land_case1")
-    action = mjland.load_policy(str(tmp_path / "split" / "policy.pt"), env)(env.reset())
+    action = mjland.load_policy(os.path.join(split, "policy.pt"), env)(env.reset())
     assert action.shape == (6,) and np.all(action >= SPEC_MIN) and np.all(action <= SPEC_MAX)
 
 
@@ -315,9 +330,19 @@ def test_source_commit_names_the_checkout_and_its_changes(tmp_path):
     assert rundir.source_commit(str(tmp_path / "mjland")) == head + "+modified"
 
 
-def test_update_every_sets_the_update_to_data_ratio(tmp_path):
-    run = _train(_settings(steps=100), _config(update_every=4), tmp_path / "run")
-    assert run.agent.updates == run.step // 4
+# The weight-average run also sets update_every: one run of 100 env steps for both tests.
+AVERAGING = _config(actor_average_tau=0.05, update_every=4)
+
+
+@pytest.fixture(scope="module")
+def averaged_run(tmp_path_factory):
+    """An uninterrupted run of 100 env steps with the actor's weight average and update_every=4."""
+    return _train(_settings(steps=100), AVERAGING, tmp_path_factory.mktemp("averaged") / "whole")
+
+
+@pytest.mark.xdist_group("averaged_run")
+def test_update_every_sets_the_update_to_data_ratio(averaged_run):
+    assert averaged_run.agent.updates == averaged_run.step // 4
 
 
 def test_dagger_rounds_fly_the_actor_and_store_the_autopilots_labels(tmp_path):
@@ -406,13 +431,12 @@ def test_init_policy_widens_a_shorter_frame_stack_to_act_as_it_did(short_run, tm
     assert not (tmp_path / "narrow").exists()
 
 
-def test_the_weight_average_resumes_exactly(tmp_path):
-    averaging = _config(actor_average_tau=0.05)
-    whole = _train(_settings(steps=100), averaging, tmp_path / "whole")
-    _train(_settings(steps=50), averaging, tmp_path / "split")
-    resumed = _train(_settings(steps=100), averaging, tmp_path / "split", resume=True)
-    for a, b, actor in zip(whole.agent.actor_average.parameters(), resumed.agent.actor_average.parameters(),
-                           whole.agent.actor.parameters()):
+@pytest.mark.xdist_group("averaged_run")
+def test_the_weight_average_resumes_exactly(averaged_run, tmp_path):
+    _train(_settings(steps=50), AVERAGING, tmp_path / "split")
+    resumed = _train(_settings(steps=100), AVERAGING, tmp_path / "split", resume=True)
+    for a, b, actor in zip(averaged_run.agent.actor_average.parameters(), resumed.agent.actor_average.parameters(),
+                           averaged_run.agent.actor.parameters()):
         assert torch.equal(a, b) and not torch.equal(a, actor)
 
 
@@ -556,15 +580,12 @@ def test_num_envs_2_is_reproducible(two_worker_run, tmp_path):
 
 
 @pytest.mark.xdist_group("whole_run")
-def test_num_envs_1_is_the_in_process_run(whole_run, tmp_path, monkeypatch):
-    """With one env nothing changes: no worker process, the weights and metrics of the default run."""
-    default, default_logdir = whole_run
-
-    def no_processes(specs):
-        raise AssertionError("num_envs=1 started env workers")
-    monkeypatch.setattr(workers, "EnvWorkers", no_processes)
-    one = _train(_settings(steps=160, num_envs=1), _config(), tmp_path / "one")
-    _same_run(default, one, default_logdir, tmp_path / "one")
+def test_num_envs_1_is_the_in_process_run(whole_run, resumed_run):
+    """With one env nothing changes: no worker process (whole_run flies with them forbidden), the
+    weights and metrics of the default run."""
+    one, one_logdir = whole_run
+    default, default_logdir = resumed_run
+    _same_run(default, one, default_logdir, one_logdir)
 
 
 def _episode_slots(replay):
