@@ -280,7 +280,7 @@ def test_behaviour_cloning_imitates_demonstrated_actions():
     actions[:, 0] = (columns / 120.0) * 0.7 - 0.35
     demos = dict(image=_bar_image(columns), action=actions)
     first = agent.behaviour_cloning_update(demos)
-    for _ in range(300):
+    for _ in range(150):   # the loss ratio measured 0.0054 at 150 updates (0.0011 at 300), against 0.1
         last = agent.behaviour_cloning_update(demos)
     assert last < 0.1 * first
     assert all(torch.equal(a, b) for a, b in zip(agent.actor.parameters(), agent.actor_target.parameters()))
