@@ -2,6 +2,8 @@
 what it stores, that it resumes exactly, that its policy file flies only where the sensors are."""
 
 import io
+import os
+import shutil
 
 import numpy as np
 import pytest
@@ -34,9 +36,18 @@ def _stored_sensors(replay):
     return replay.observations(slots)[1]
 
 
-def test_a_sensor_run_stores_the_readings_and_resumes_exactly(tmp_path):
+@pytest.fixture(scope="module")
+def sixty_steps(tmp_path_factory):
+    """A sensor run of 60 env steps, and its directory: the policy test's run and, copied, the first leg
+    of the resume test (their tests share a worker, so it flies once)."""
+    logdir = tmp_path_factory.mktemp("sensors") / "run"
+    return _train(logdir, 60), str(logdir)
+
+
+@pytest.mark.xdist_group("sensor_sixty_steps")
+def test_a_sensor_run_stores_the_readings_and_resumes_exactly(sixty_steps, tmp_path):
     whole = _train(tmp_path / "whole", 120)
-    _train(tmp_path / "split", 60)
+    shutil.copytree(sixty_steps[1], tmp_path / "split")   # as `_train(tmp_path / "split", 60)` left it
     resumed = _train(tmp_path / "split", 120, resume=True)
     assert resumed.step == whole.step and resumed.agent.updates == whole.agent.updates
     for a, b in zip(whole.agent.actor.parameters(), resumed.agent.actor.parameters()):
@@ -49,9 +60,10 @@ def test_a_sensor_run_stores_the_readings_and_resumes_exactly(tmp_path):
     np.testing.assert_array_equal(_stored_sensors(whole.replay), _stored_sensors(resumed.replay))
 
 
-def test_a_sensor_policy_flies_where_the_sensors_are_and_is_refused_where_they_are_not(tmp_path):
-    run = _train(tmp_path / "run", 60)
-    path = str(tmp_path / "run" / "policy.pt")
+@pytest.mark.xdist_group("sensor_sixty_steps")
+def test_a_sensor_policy_flies_where_the_sensors_are_and_is_refused_where_they_are_not(sixty_steps):
+    run, logdir = sixty_steps
+    path = os.path.join(logdir, "policy.pt")
     result = evaluate_policy("land_case1", path, 1, seed=3, weather=mjland.Weather(wind=(0, 2, 0)))
     assert result["summary"]["episodes"] == 1
     env = mjland.load("land_case1", sensors=True, seed=3)
