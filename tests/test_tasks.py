@@ -24,6 +24,13 @@ def _place(env, position=None, rpy=None, velocity=None):
     physics.forward()
 
 
+@pytest.fixture(scope="module")
+def case1():
+    """One land_case1 env (images, no state) for the tests that reset it and place the aircraft: a new
+    one's first frame costs about 0.4 CPU-s (its GL context)."""
+    return mjland.load("land_case1")
+
+
 def test_specs_and_first_observation():
     env = mjland.load("land_case1", state=True)
     spec = env.action_spec()
@@ -66,8 +73,8 @@ def test_paper_starts(name, position, velocity):
     ((-30.5, 0.0, 5.0), "position_border"),
     ((0.0, 0.0, 15.2), "position_border"),
 ])
-def test_position_borders(position, expected):
-    env = mjland.load("land_case1")
+def test_position_borders(position, expected, case1):
+    env = case1
     env.reset()
     _place(env, position=position, rpy=(0, 0.1, 0), velocity=(10, 0, 0.5))
     timestep = env.step(NEUTRAL)
@@ -80,8 +87,8 @@ def test_position_borders(position, expected):
 
 @pytest.mark.parametrize("rpy", [(math.radians(20), 0.1, 0.0), (0.0, math.radians(65), 0.0),
                                  (0.0, 0.1, math.radians(20)), (0.0, 0.1, math.radians(-20))])
-def test_attitude_borders(rpy):
-    env = mjland.load("land_case1")
+def test_attitude_borders(rpy, case1):
+    env = case1
     env.reset()
     _place(env, rpy=rpy)
     timestep = env.step(NEUTRAL)
@@ -100,8 +107,8 @@ def test_case3_yaw_border_spans_the_turn():
     assert env.task.outcome["terminated_by"] == "attitude_border"
 
 
-def test_touchdown_ends_the_episode_with_touchdown_values():
-    env = mjland.load("land_case1")
+def test_touchdown_ends_the_episode_with_touchdown_values(case1):
+    env = case1
     env.reset()
     _place(env, position=(10.0, 0.3, 0.13), rpy=(0.0, 0.05, math.radians(4)), velocity=(9.0, 0.0, -0.8))
     timestep = env.step(NEUTRAL)
@@ -120,8 +127,8 @@ def test_touchdown_ends_the_episode_with_touchdown_values():
                             "missed_limits", "steps", "duration_s"}
 
 
-def test_a_missed_landing_names_each_limit_it_exceeded():
-    env = mjland.load("land_case1")
+def test_a_missed_landing_names_each_limit_it_exceeded(case1):
+    env = case1
     env.reset()
     _place(env, position=(10.0, 0.8, 0.13), rpy=(0.0, 0.05, math.radians(14)), velocity=(9.0, 0.0, -2.5))
     env.step(NEUTRAL)
@@ -131,8 +138,8 @@ def test_a_missed_landing_names_each_limit_it_exceeded():
     assert outcome["missed_limits"] == ["lateral", "heading", "sink"]
 
 
-def test_touchdown_off_the_runway_is_not_a_landing():
-    env = mjland.load("land_case1")
+def test_touchdown_off_the_runway_is_not_a_landing(case1):
+    env = case1
     env.reset()
     _place(env, position=(-5.0, 0.0, 0.13), velocity=(9.0, 0.0, -0.8))   # short of the threshold
     env.step(NEUTRAL)
@@ -229,8 +236,8 @@ def test_perturbed_starts_stay_within_the_documented_offsets():
     (np.zeros(5), "shape"),
     (np.zeros((2, 6)), "shape"),
 ])
-def test_bad_action_raises_and_env_stays_usable(action, message):
-    env = mjland.load("land_case1")
+def test_bad_action_raises_and_env_stays_usable(action, message, case1):
+    env = case1
     env.reset()
     with pytest.raises(ValueError, match=message):
         env.step(action)
