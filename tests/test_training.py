@@ -148,15 +148,16 @@ def test_bad_settings_are_refused_before_the_run_directory_exists(tmp_path):
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
     """A finished run of 30 env steps, and its directory: the file of the init_policy tests, and what
-    the failed-resume and NaN tests copy and resume (their tests share a worker, so it flies once)."""
+    the failed-resume, NaN and resume-record tests copy and resume (their tests share a worker, so it
+    flies once). Its wall budget of 600 s, never reached, is the resume-record test's first leg's."""
     logdir = tmp_path_factory.mktemp("short") / "run"
-    return _train(_settings(steps=30), _config(), logdir), str(logdir)
+    return _train(_settings(steps=30, wall_budget_s=600.0), _config(), logdir), str(logdir)
 
 
 @pytest.mark.xdist_group("short_run")
 def test_a_resume_that_fails_changes_no_file(short_run, tmp_path):
     logdir = tmp_path / "run"
-    shutil.copytree(short_run[1], logdir)   # as `_train(_settings(steps=30), _config(), logdir)` left it
+    shutil.copytree(short_run[1], logdir)   # as `_train(_settings(steps=30, ...), _config(), logdir)` left it
     with pytest.raises(ValueError, match="already holds a run with a checkpoint"):
         _train(_settings(steps=30), _config(), logdir)
     with pytest.raises(ValueError, match="seed: saved 0, now 1"):
@@ -294,9 +295,10 @@ def test_wall_budget_and_perturbed_training(tmp_path):
     assert run.env.task.start != mjland.tasks.CASE1
 
 
-def test_resume_records_the_steps_of_each_leg(tmp_path):
+@pytest.mark.xdist_group("short_run")
+def test_resume_records_the_steps_of_each_leg(short_run, tmp_path):
     logdir = tmp_path / "run"
-    _train(_settings(steps=30, wall_budget_s=600.0), _config(), logdir)
+    shutil.copytree(short_run[1], logdir)   # as `_train(_settings(steps=30, wall_budget_s=600.0), ...)` left it
     _train(_settings(steps=60), _config(), logdir, resume=True)
     saved = json.load(open(logdir / "flags.json"))
     assert saved["settings"]["steps"] == 60 and saved["settings"]["wall_budget_s"] is None
