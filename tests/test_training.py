@@ -573,11 +573,24 @@ def two_worker_run(tmp_path_factory):
     return _train(_settings(steps=160, num_envs=2), _config(), logdir), str(logdir)
 
 
-@pytest.mark.xdist_group("two_worker_run")   # one worker flies the fixture once (pytest -n)
-def test_num_envs_2_is_reproducible(two_worker_run, tmp_path):
+@pytest.fixture(scope="module")
+def two_worker_resumed(tmp_path_factory):
+    """The same run flown again, with two env workers started anew: 60 env steps, then resumed to 160.
+    Returns the resumed run, its directory and a copy of the directory as the first leg left it."""
+    root = tmp_path_factory.mktemp("workers-split")
+    split, first_leg = root / "split", root / "first_leg"
+    _train(_settings(steps=60, num_envs=2), _config(), split)
+    shutil.copytree(split, first_leg)
+    return _train(_settings(steps=160, num_envs=2), _config(), split, resume=True), str(split), str(first_leg)
+
+
+@pytest.mark.xdist_group("two_worker_run")   # one worker flies the fixtures once (pytest -n)
+def test_num_envs_2_is_reproducible(two_worker_run, two_worker_resumed):
+    """A second run of the same settings holds the same weights and metrics: the resumed run, whose
+    first leg started its workers from scratch (a third 160-step run would prove nothing more)."""
     whole, logdir = two_worker_run
-    again = _train(_settings(steps=160, num_envs=2), _config(), tmp_path / "again")
-    _same_run(whole, again, logdir, tmp_path / "again")
+    again, again_logdir, _ = two_worker_resumed
+    _same_run(whole, again, logdir, again_logdir)
     assert workers.seeds(0, 0) != workers.seeds(0, 1) != workers.seeds(1, 1)   # each worker its own draws
 
 
@@ -616,17 +629,17 @@ def test_workers_feed_whole_labelled_episodes_at_the_presets_update_ratio(tmp_pa
 
 
 @pytest.mark.xdist_group("two_worker_run")
-def test_a_run_with_workers_resumes_exactly_and_only_with_its_num_envs(two_worker_run, tmp_path):
+def test_a_run_with_workers_resumes_exactly_and_only_with_its_num_envs(two_worker_run, two_worker_resumed,
+                                                                         tmp_path):
     """The checkpoint keeps the workers' unfinished episodes (start state and actions); the resumed run
     flies them again and continues as the uninterrupted run did. Another num_envs is refused."""
     whole, logdir = two_worker_run
-    split = tmp_path / "split"
-    _train(_settings(steps=60, num_envs=2), _config(), split)
-    saved = ckpt.load_checkpoint(str(split / "checkpoint.pt"))
+    resumed, split, first_leg = two_worker_resumed
+    saved = ckpt.load_checkpoint(os.path.join(first_leg, "checkpoint.pt"))
     assert any(lane["actions"] for lane in saved["workers"]["lanes"])   # an episode was in flight
+    shutil.copytree(first_leg, tmp_path / "split")
     with pytest.raises(ValueError, match="num_envs: saved 2, now 1"):
-        _train(_settings(steps=160), _config(), split, resume=True)
-    resumed = _train(_settings(steps=160, num_envs=2), _config(), split, resume=True)
+        _train(_settings(steps=160), _config(), tmp_path / "split", resume=True)
     assert resumed.step > saved["step"] and resumed.episodes > saved["episodes"]
     _same_run(whole, resumed, logdir, split)
 
