@@ -73,7 +73,8 @@ def test_each_command_is_explained_only_by_the_rows_that_read_what_it_follows():
         vy, z, x_before = state[4], state[2], previous[0]
         aileron, elevator = 0.3 * np.tanh(vy), 0.3 * np.tanh(z)
         return [aileron, -aileron, elevator, 0.3 * np.tanh(sensors[0]), 0.35, 0.5 + 0.4 * np.tanh(x_before)]
-    rows = imitation.imitation_gap(_replay(label_of, sensor_dim=7), updates=300, frame_stack=2)
+    # 200 updates: the rows asserted > 0.9 measured 0.948 and more (0.958 with 300), those < 0.1 below 0.
+    rows = imitation.imitation_gap(_replay(label_of, sensor_dim=7), updates=200, frame_stack=2)
     history, sensors = "position + attitude, the last 2, 1 steps apart", \
         "position + attitude + sensors, the last 2, 1 steps apart"
     aileron, elevator, rudder, throttle = (imitation.COMMANDS.index(name) for name in
