@@ -27,7 +27,13 @@ State feedback on the privileged flight state (mjland.tasks.STATE_LAYOUT):
   speed through the flare instead of idling (until it floats past the last aim
   point), so a gust that cuts the airspeed in the float does not drop the
   aircraft; below 2 m the L1 distance shortens to 11 m, so that the float, where the
-  bank is held small, tracks the centreline against side gusts. Without turbulence
+  bank is held small, tracks the centreline against side gusts. The wind that the crab,
+  decrab and slip work against is the one its own air data measure (ground velocity less
+  the air-relative velocity of pitot and vanes, low-passed over 0.25 s, horizontal),
+  starting from the told mean: a side gust near the ground is crabbed and slipped like a
+  steady crosswind instead of drifting the float off the centreline. The flare is slower
+  and aims at a lower final sink, with a stiffer flight-path loop, because a downdraught
+  adds its speed to the touchdown sink within a tenth of a second. Without turbulence
   nothing changes. `assumed_w20` instead flies one gust margin in every episode, calm
   or not (a teacher whose law the camera need not tell apart).
 
@@ -70,6 +76,9 @@ class Autopilot:
     FLARE_TAU = 0.8              # s, time constant of the exponential flare
     FLARE_FINAL_SINK = 0.35      # m/s, sink rate the flare asymptotes to
     FLARE_IDLE_HEIGHT = 1.0      # m, in still air the throttle idles below this height
+    # In turbulence: a slower flare to a lower sink, a stiffer flight-path loop (docs/wind.md).
+    GUST_FLARE_TAU, GUST_FLARE_FINAL_SINK, GUST_K_GAMMA = 1.0, 0.2, 1.0
+    AIR_DATA_WIND_TAU = 0.25     # s, low-pass of the wind the air data measure, in turbulence
     BELLY_HEIGHT = 0.115         # m, centre-of-mass height when resting on the belly
     L1 = 16.0                    # m, L1 guidance distance near the centreline
     GROUND_L1, GROUND_L1_HEIGHT = 11.0, 2.0   # m: in turbulence, a tighter L1 below this height
@@ -126,7 +135,8 @@ class Autopilot:
         wind = self._told_wind
         if wind is None:   # the episode's steady wind (drawn per episode or not), never the gusts
             wind = getattr(self._env.task, "steady_wind", np.zeros(3))
-        self._wind = np.asarray(wind, dtype=float)
+        self._mean_wind = np.asarray(wind, dtype=float)
+        self._wind = self._mean_wind.copy()   # what the crab and slip fly against
         self._decrabbed = False   # set in the flare, for the rest of the episode
 
     @property
@@ -154,6 +164,11 @@ class Autopilot:
         ground_speed = max(math.hypot(vx, vy), 1.0)
         track = math.atan2(vy, vx)
         height = z - self.BELLY_HEIGHT
+        if self._gust_speed:
+            self._measure_wind(fields)
+        flare_tau, flare_final_sink, k_gamma = (
+            (self.GUST_FLARE_TAU, self.GUST_FLARE_FINAL_SINK, self.GUST_K_GAMMA) if self._gust_speed
+            else (self.FLARE_TAU, self.FLARE_FINAL_SINK, self.K_GAMMA))
 
         # Longitudinal: glide to the aim point along the expected path, then flare.
         heading_change = abs(math.atan2(math.sin(track), math.cos(track)))
@@ -166,12 +181,12 @@ class Autopilot:
         path_to_go = turn_radius * heading_change + max(aim_x - rollout_x, 5.0)
         glide = _clip(-math.atan2(height, path_to_go), *map(math.radians, self.GLIDE_LIMITS_DEG))
         sink_glide = speed * math.sin(glide)
-        sink_flare = -(height / self.FLARE_TAU + self.FLARE_FINAL_SINK)
+        sink_flare = -(height / flare_tau + flare_final_sink)
         flaring = sink_flare > sink_glide or height < self.FLARE_IDLE_HEIGHT
         climb_cmd = max(sink_glide, sink_flare)
         gamma_cmd = math.asin(_clip(climb_cmd / max(speed, 1.0), -0.9, 0.9))
         gamma = math.asin(_clip(vz / max(speed, 1.0), -1.0, 1.0))
-        pitch_cmd = gamma_cmd + self._trim["alpha"] + self.K_GAMMA * (gamma_cmd - gamma)
+        pitch_cmd = gamma_cmd + self._trim["alpha"] + k_gamma * (gamma_cmd - gamma)
         pitch_error = pitch_cmd - pitch
         self._pitch_integral = _clip(self._pitch_integral + pitch_error * self._dt, -0.3, 0.3)
         pitch_rate_up = -wy
@@ -225,6 +240,17 @@ class Autopilot:
         yaw_damping = self.K_YAW_RATE * yaw_rate_excess if self._wind.any() else 0.0
         rudder = _clip(self.slip_rudder(slip_cmd) + self.K_SIDESLIP * (beta - slip_cmd) + yaw_damping, -SURFACE_LIMIT, SURFACE_LIMIT)
         return np.array([aileron, -aileron, elevator, rudder, self.FLAPS, throttle])
+
+    def _measure_wind(self, fields):
+        """Low-passes the horizontal wind the air data measure into the one the law flies against.
+
+        The measurement is the ground velocity less the air-relative velocity (pitot and vanes,
+        body frame) turned into the world: the mean wind plus the gust the aircraft is in.
+        """
+        air_velocity = self._world_from_body(fields["air_velocity"], *fields["attitude"])
+        measured = np.asarray(fields["velocity"], dtype=float) - air_velocity
+        measured[2] = self._mean_wind[2]
+        self._wind += min(self._dt / self.AIR_DATA_WIND_TAU, 1.0) * (measured - self._wind)
 
     def crab_heading(self, air_track):
         """The heading (rad, left of +x) the nose is held at, given the air-relative track (rad).
@@ -304,6 +330,17 @@ class Autopilot:
         if yaw_range is None:
             return -math.pi, math.pi
         return yaw_range[0] + self.HEADING_BORDER_MARGIN, yaw_range[1] - self.HEADING_BORDER_MARGIN
+
+    @staticmethod
+    def _world_from_body(vector, roll, pitch, yaw):
+        """World components of a body-FLU vector: R = Rz(yaw) Ry(-pitch) Rx(roll) times it."""
+        cr, sr = math.cos(roll), math.sin(roll)
+        cp, sp = math.cos(-pitch), math.sin(-pitch)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        rotation = np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                             [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                             [-sp, cp * sr, cp * cr]])
+        return rotation @ np.asarray(vector, dtype=float)
 
     @staticmethod
     def _body_lateral(velocity, roll, pitch, yaw):
