@@ -357,12 +357,11 @@ def landings_gif(path: str, seed: int = REPORT_SEED) -> int:
         if not trajectory["outcome"]["landed"]:
             label += " (not landed)"
         frames = []
-        for k, frame in enumerate(video.frames(env, trajectory, chase_size=(180, 240), onboard_scale=1,
-                                                      overlay=False)):
-            if k % GIF_EVERY == 0:
-                image = Image.fromarray(frame)
-                ImageDraw.Draw(image).text((250, 8), label, fill=(255, 255, 255))
-                frames.append(np.asarray(image))
+        for frame in video.frames(env, trajectory, chase_size=(180, 240), onboard_scale=1, overlay=False,
+                                  every=GIF_EVERY):
+            image = Image.fromarray(frame)
+            ImageDraw.Draw(image).text((250, 8), label, fill=(255, 255, 255))
+            frames.append(np.asarray(image))
         tiles.append(frames)
     length = max(len(t) for t in tiles)
     tiles = [t + [t[-1]] * (length - len(t)) for t in tiles]   # hold each last frame

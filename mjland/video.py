@@ -66,20 +66,21 @@ def _overlay(frame: np.ndarray, lines) -> np.ndarray:
     return np.asarray(image)
 
 
-def frames(env, trajectory, chase_size=CHASE, onboard_scale=ONBOARD_SCALE, overlay=True):
+def frames(env, trajectory, chase_size=CHASE, onboard_scale=ONBOARD_SCALE, overlay=True, every=1):
     """Yields the side-by-side video frames, re-rendering each recorded state.
 
     Args:
       chase_size: (height, width) of the chase view, pixels.
       onboard_scale: integer magnification of the 128x128 onboard view beside it.
       overlay: draw time, height, airspeed and lateral error on the chase view.
+      every: render only every `every`-th recorded state, the first included (rendering is the cost).
     """
     physics = env.physics
     chase = rendering.make_renderer(physics.model.ptr, *chase_size, shadows=True)
     onboard = rendering.OnboardCamera(physics)
     try:
-        for k, state in enumerate(trajectory["physics_state"]):
-            physics.set_state(state)
+        for k in range(0, len(trajectory["physics_state"]), every):
+            physics.set_state(trajectory["physics_state"][k])
             physics.forward()
             chase.update_scene(physics.data.ptr, rendering.chase_camera(physics))
             view = chase.render()

@@ -28,6 +28,18 @@ def test_replay_writes_a_readable_video(short_replay):
     assert os.path.getsize(out.replace(".mp4", ".gif")) > 1000
 
 
+def test_every_nth_frame_is_the_frame_a_full_render_yields():
+    """`every` renders only the states it keeps (the GIF's cost), and they are the same pixels."""
+    import mjland
+    env = mjland.load("land_case1", time_limit=0.4)
+    trajectory = video.record(env, mjland.load_policy("autopilot", env))
+    small = dict(chase_size=(130, 100), onboard_scale=1, overlay=False)
+    every_frame = list(video.frames(env, trajectory, **small))
+    third = list(video.frames(env, trajectory, every=3, **small))
+    assert len(every_frame) == len(trajectory["physics_state"]) == 11 and len(third) == 4
+    assert all(np.array_equal(a, b) for a, b in zip(third, every_frame[::3]))
+
+
 def test_trajectory_and_plots_match_the_episode(short_replay):
     out, result = short_replay
     stem = out[:-4]
