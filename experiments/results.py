@@ -176,9 +176,22 @@ def ship(run: str, name: str) -> list:
 
 
 # -- evaluation --------------------------------------------------------------------------------
-def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print) -> dict:
+FLOWN = ("policy", "autopilot")
+
+
+def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print, fly=FLOWN) -> dict:
     """Flies each task's shipped policy and the autopilot under every condition; merges the
-    summaries into docs/results.json and returns its contents."""
+    summaries into docs/results.json and returns its contents.
+
+    Args:
+      fly: which of FLOWN to fly; the cells of the other stay as docs/results.json holds them, which
+        must be of the same seed and episode counts (for example the autopilot alone after a change
+        to its law, the shipped policies' cells kept).
+    """
+    unknown = sorted(set(fly) - set(FLOWN))
+    if unknown or not fly:
+        raise ValueError(f"fly: {unknown or 'nothing'}; choose from {', '.join(FLOWN)}")
+    recorded = json.load(open(RESULTS_JSON)) if os.path.exists(RESULTS_JSON) else {}
     results = {}
     for task in tasks:
         if not os.path.exists(policy_path(task)):
@@ -191,16 +204,22 @@ def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print) 
             if task == "land_random":
                 condition = condition.replace("perturbed", "random")
             for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot")):
-                result = evaluation.evaluate_policy(task, spec, count or episodes, seed, Weather(turbulence=level),
-                                                    perturb=perturb)
-                results[task].setdefault(condition, {})[label] = result["summary"]
-                progress(f"{task} | {condition} | {label}: landed {result['summary']['success_rate']:.0%}")
+                if label in fly:
+                    result = evaluation.evaluate_policy(task, spec, count or episodes, seed, Weather(turbulence=level),
+                                                        perturb=perturb)
+                    summary = result["summary"]
+                    progress(f"{task} | {condition} | {label}: landed {summary['success_rate']:.0%}")
+                else:
+                    summary = _recorded_cell(recorded, seed, task, condition, label, count or episodes)
+                results[task].setdefault(condition, {})[label] = summary
         if task == "land_random":   # the generalist on each paper case's own fixed start, by that case's rules
             for case in PAPER:
-                cells = {label: evaluation.evaluate_policy(case, spec, 1, seed)["summary"]
+                condition = f"{case} fixed start"
+                cells = {label: evaluation.evaluate_policy(case, spec, 1, seed)["summary"] if label in fly
+                         else _recorded_cell(recorded, seed, task, condition, label, 1)
                          for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot"))}
-                results[task][f"{case} fixed start"] = cells
-                progress(f"{task} | {case} fixed start | policy: landed {cells['policy']['success_rate']:.0%}")
+                results[task][condition] = cells
+                progress(f"{task} | {condition} | policy: landed {cells['policy']['success_rate']:.0%}")
     # Merge with the file as it is now (an evaluation of other tasks may have finished meanwhile). One
     # table holds one set of starts: tasks evaluated on another seed are dropped.
     merged = json.load(open(RESULTS_JSON)) if os.path.exists(RESULTS_JSON) else {}
@@ -212,6 +231,15 @@ def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print) 
     os.makedirs(DOCS, exist_ok=True)
     atomic_write_json(dict(sorted(merged.items()), episodes_seed=seed), RESULTS_JSON)
     return merged
+
+
+def _recorded_cell(recorded: dict, seed: int, task: str, condition: str, label: str, episodes: int) -> dict:
+    """The summary docs/results.json holds for one cell, refused unless it is of `seed` and `episodes`."""
+    cell = recorded.get(task, {}).get(condition, {}).get(label) if recorded.get("episodes_seed") == seed else None
+    if cell is None or cell.get("episodes") != episodes:
+        raise ValueError(f"{RESULTS_JSON} holds no {label} result for {task} | {condition} of {episodes} episodes "
+                         f"on seed {seed} to keep: fly the {label} too")
+    return cell
 
 
 # -- rendering ---------------------------------------------------------------------------------
@@ -396,7 +424,7 @@ def main(argv):
         unknown = sorted(set(tasks) - set(TASKS))
         if unknown:
             raise ValueError(f"--tasks: unknown {unknown}; valid: {', '.join(TASKS)}")
-        evaluate_all(tasks, options.episodes, options.seed)
+        evaluate_all(tasks, options.episodes, options.seed, fly=options.fly)
         print(f"wrote {os.path.relpath(RESULTS_JSON, ROOT)}")
     elif command == "render":
         print(render())
@@ -411,4 +439,6 @@ if __name__ == "__main__":
     flags.DEFINE_string("tasks", None, "Comma-separated tasks to evaluate (default: every shipped policy).")
     flags.DEFINE_integer("episodes", 100, "Episodes per seeded condition (evaluate).", lower_bound=1)
     flags.DEFINE_integer("seed", REPORT_SEED, "Seed of the starts and turbulence (evaluate, gif).")
+    flags.DEFINE_list("fly", list(FLOWN), "Which to fly (evaluate): policy, autopilot; the other's cells stay as "
+                      "docs/results.json holds them, from the same seed and episode counts.")
     cli.run(main)

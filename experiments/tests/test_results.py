@@ -106,6 +106,38 @@ def test_evaluate_merges_tasks_of_one_seed(tmp_path, monkeypatch):
     assert "dropped the results of land_case1: another seed" in lines
 
 
+def test_evaluate_can_fly_the_autopilot_alone_and_keep_the_policy_cells(tmp_path, monkeypatch):
+    """After a change to the autopilot's law its cells are flown again and the policies' stay as recorded;
+    a recorded cell of another seed or episode count is refused, with nothing written."""
+    monkeypatch.setattr(results, "DOCS", str(tmp_path))
+    monkeypatch.setattr(results, "RESULTS_JSON", str(tmp_path / "results.json"))
+    monkeypatch.setattr(results, "CONDITIONS", {"perturbed starts": (None, True, None)})
+    monkeypatch.setattr(results, "policy_path", lambda task: __file__)
+    flown = []
+
+    def evaluate_policy(task, spec, episodes, seed, *args, **options):
+        flown.append(spec)
+        return dict(summary=dict(episodes=episodes, success_rate=0.5 if spec == "autopilot" else 0.25))
+
+    monkeypatch.setattr(results.evaluation, "evaluate_policy", evaluate_policy)
+    results.evaluate_all(["land_case1"], 2, seed=7, progress=lambda line: None)
+    assert flown == [__file__, "autopilot"]
+    saved = json.load(open(tmp_path / "results.json"))
+    saved["land_case1"]["perturbed starts"]["policy"]["success_rate"] = 0.75   # as if flown by another policy
+    (tmp_path / "results.json").write_text(json.dumps(saved))
+    flown.clear()
+    cells = results.evaluate_all(["land_case1"], 2, seed=7, progress=lambda line: None, fly=["autopilot"])
+    assert flown == ["autopilot"]
+    assert cells["land_case1"]["perturbed starts"]["policy"]["success_rate"] == 0.75
+    before = (tmp_path / "results.json").read_text()
+    for episodes, seed in ((3, 7), (2, 8)):
+        with pytest.raises(ValueError, match="no policy result for land_case1 | perturbed starts"):
+            results.evaluate_all(["land_case1"], episodes, seed=seed, progress=lambda line: None, fly=["autopilot"])
+    assert (tmp_path / "results.json").read_text() == before
+    with pytest.raises(ValueError, match="pilot"):
+        results.evaluate_all(["land_case1"], 2, seed=7, fly=["pilot"])
+
+
 def test_render_replaces_only_the_generated_section(report, monkeypatch):
     tmp_path, run = report
     results.ship(str(run), "land_case1")
