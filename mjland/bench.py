@@ -2,7 +2,7 @@
 
     python -m mjland.bench env [--seconds 1.5] [--rounds 5] [--json FILE]
     python -m mjland.bench train [--batch_sizes 32,64,128] [--seconds 2] [--rounds 3]
-                                 [--devices auto|cpu|cuda|cpu,cuda] [--json FILE]
+                                 [--devices auto|cpu|cuda|cpu,cuda] [--camera_options] [--json FILE]
     python -m mjland.bench collect [--seconds 6] [--train_steps 600] [--rounds 3] [--threads 1] [--json FILE]
 
 `env` measures, on land_case1 flown with a fixed level-trim action
@@ -45,6 +45,10 @@ size and both collection loops once per round):
                           `env.step`, `replay.add` on land_case1 with state=True; an episode that
                           ends is reset (OU noise reset, `add_first`) and the reset counts in the time.
 
+`--camera_options` adds `fast` with each camera option of the agent on (`augment_tone` 0.5: a tone
+curve drawn per sample on the actor's images; `normalise_image`: each image standardised before the
+encoder, in acting too) and prints its ms per update (and per collection step) over plain `fast`'s.
+
 From these it prints the fast / paper ratio of updates/s at each batch size, the goal check at
 batch 64 (fast >= 20 updates/s and >= 5x paper; PASS/FAIL is printed, the exit status stays 0),
 the predicted end-to-end training speed 1 / (t_collect + t_update / update_every) in env steps/s
@@ -73,6 +77,7 @@ write into a temporary directory that is removed at the end.
 """
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -391,6 +396,7 @@ def add_env_arguments(parser: argparse.ArgumentParser) -> None:
 # -- train: updates/s and collection env steps/s of the agent presets --------------------------
 
 TRAIN_PRESETS = ("paper", "fast")
+CAMERA_OPTIONS = {"fast+augment_tone": dict(augment_tone=0.5), "fast+normalise_image": dict(normalise_image=True)}
 REPLAY_FILL = 3000          # transitions in the main replay (frames rendered under random actions)
 DEMO_FILL = 1000            # transitions in the demonstration replay (fast only)
 GOAL_BATCH, GOAL_UPDATES_PER_S, GOAL_RATIO = 64, 20.0, 5.0
@@ -483,12 +489,15 @@ def run_train(args) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     configs = {name: preset(name) for name in TRAIN_PRESETS}
+    if args.camera_options:
+        configs.update({name: dataclasses.replace(configs["fast"], **options)
+                        for name, options in CAMERA_OPTIONS.items()})
     for config in configs.values():         # the default batch size is needed for the prediction
         if config.batch_size not in batch_sizes:
             batch_sizes.append(config.batch_size)
     batch_sizes = sorted(set(batch_sizes))
     threads = torch.get_num_threads()
-    n_configs = len(devices) * len(TRAIN_PRESETS) * (len(batch_sizes) + 1)
+    n_configs = len(devices) * len(configs) * (len(batch_sizes) + 1)
     print(f"Measuring {n_configs} configurations on {', '.join(devices)}, {args.rounds} interleaved rounds x "
           f"{args.seconds} s (~{n_configs * args.rounds * args.seconds:.0f} s) after filling the replays ...")
     print(f"torch {torch.__version__}, torch.get_num_threads() = {threads} (default, not set)", flush=True)
@@ -553,6 +562,15 @@ def run_train(args) -> int:
               f"updates/s {'>=' if ok_rate else '<'} {GOAL_UPDATES_PER_S:.0f} [{'PASS' if ok_rate else 'FAIL'}], "
               f"fast/paper {fast / paper:.2f}x {'>=' if ok_ratio else '<'} {GOAL_RATIO:.0f}x "
               f"[{'PASS' if ok_ratio else 'FAIL'}]")
+        if args.camera_options:
+            d["camera_options"] = {}
+            for name in CAMERA_OPTIONS:
+                update, collect = (rate(device, m, name, GOAL_BATCH if m == "update" else None)["ms_per_step"]
+                                   / rate(device, m, "fast", GOAL_BATCH if m == "update" else None)["ms_per_step"]
+                                   for m in ("update", "collect"))
+                d["camera_options"][name] = dict(update=update, collect=collect)
+                print(f"{name} / fast ({device}): {update:.2f}x the ms per update (batch {GOAL_BATCH}), "
+                      f"{collect:.2f}x per collection step")
         print(f"predicted end-to-end training ({device}), derived from the collect and update rows, not measured: "
               f"1 / (t_collect + t_update / update_every)")
         for name, config in configs.items():
@@ -583,6 +601,8 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=2.0, help="seconds per configuration per round")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds")
     parser.add_argument("--devices", default="auto", help="auto (cpu, and cuda when available), cpu, cuda or cpu,cuda")
+    parser.add_argument("--camera_options", action="store_true",
+                        help="also measure fast with augment_tone 0.5 and with normalise_image")
     parser.add_argument("--json", metavar="FILE", help="also write the numbers to FILE")
 
 
