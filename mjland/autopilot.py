@@ -332,25 +332,25 @@ class Autopilot:
         return yaw_range[0] + self.HEADING_BORDER_MARGIN, yaw_range[1] - self.HEADING_BORDER_MARGIN
 
     @staticmethod
-    def _world_from_body(vector, roll, pitch, yaw):
-        """World components of a body-FLU vector: R = Rz(yaw) Ry(-pitch) Rx(roll) times it."""
+    def _body_axes(roll, pitch, yaw):
+        """R = Rz(yaw) Ry(-pitch) Rx(roll): its columns are the body FLU axes in the world."""
         cr, sr = math.cos(roll), math.sin(roll)
         cp, sp = math.cos(-pitch), math.sin(-pitch)
         cy, sy = math.cos(yaw), math.sin(yaw)
-        rotation = np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                             [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                             [-sp, cp * sr, cp * cr]])
-        return rotation @ np.asarray(vector, dtype=float)
+        return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                         [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                         [-sp, cp * sr, cp * cr]])
 
-    @staticmethod
-    def _body_lateral(velocity, roll, pitch, yaw):
+    @classmethod
+    def _world_from_body(cls, vector, roll, pitch, yaw):
+        """World components of a body-FLU vector."""
+        return cls._body_axes(roll, pitch, yaw) @ np.asarray(vector, dtype=float)
+
+    @classmethod
+    def _body_lateral(cls, velocity, roll, pitch, yaw):
         """Body-FLU y component (m/s) of a world-frame velocity."""
         vx, vy, vz = velocity
-        cr, sr = math.cos(roll), math.sin(roll)
-        cp, sp = math.cos(-pitch), math.sin(-pitch)
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        # Second column of R = Rz(yaw) Ry(-pitch) Rx(roll): the body y axis in world.
-        y_axis = (cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr)
+        y_axis = cls._body_axes(roll, pitch, yaw)[:, 1]
         return vx * y_axis[0] + vy * y_axis[1] + vz * y_axis[2]
 
 
