@@ -500,6 +500,30 @@ def test_the_progress_line_shows_no_rate_inside_a_warm_start_phase(monkeypatch):
         "[3m40s] step 1200/10000 (12%), 50 steps/s, 25 updates/s, ETA 2m56s; last validation: none yet"]
 
 
+def test_a_resumed_run_shows_its_best_validation_until_its_next_one(monkeypatch):
+    """The checkpoint keeps the best validation's selection score; the progress line of the resumed run
+    shows it in a validation line's words, then each new validation as usual."""
+    from mjland.training import progress as progress_module
+    from mjland.training.trainer import selection_score, selection_text
+    for scalars in ({"eval/success_rate": 0.9, "eval/lateral_error": 0.23, "eval/return": 106.9},
+                    {"eval/success_rate": 0.0, "eval/lateral_error": None, "eval/return": -40.0}):
+        assert selection_text(selection_score(scalars)) == progress_module.validation_text(scalars)
+    clock = {"now": 1000.0}
+    monkeypatch.setattr(progress_module.time, "time", lambda: clock["now"])
+    out = io.StringIO()
+    report = Progress(10_000, stream=out, interactive=False)
+    report.resumed(selection_text((0.9, -0.23, 106.9)))
+    report.start(5000, 2000)
+    clock["now"] += progress_module.LOG_EVERY_S
+    report.update(6000, 2500, 100.0)
+    assert out.getvalue().splitlines()[-1].endswith(
+        "last validation: landed 90%, lateral error 0.23 m, return 106.9 (the best before the resume)")
+    report.validation(6000, 100.0, {"eval/success_rate": 1.0, "eval/lateral_error": 0.1, "eval/return": 110.0}, True)
+    clock["now"] += progress_module.LOG_EVERY_S
+    report.update(7000, 3000, 160.0)
+    assert out.getvalue().splitlines()[-1].endswith("last validation: landed 100%, lateral error 0.10 m, return 110.0")
+
+
 def test_flags_have_the_agent_options_types_and_refuse_bad_values():
     values = flags.FlagValues()
     command.define_flags(values)

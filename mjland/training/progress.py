@@ -99,6 +99,10 @@ class Progress:
                      f"{steps_per_s:.0f} steps/s, {updates_per_s:.0f} updates/s, "
                      f"ETA {duration(eta) if eta != float('inf') else '?'}; last validation: {self._validation}")
 
+    def resumed(self, best: str) -> None:
+        """The run resumes with validations behind it: until its next one, the line shows the best."""
+        self._validation = f"{best} (the best before the resume)"
+
     def validation(self, step: int, wall: float, scalars: dict, best: bool) -> None:
         self._validation = validation_text(scalars)
         self.say(f"[{duration(wall)}] validation at step {step}: {self._validation}"

@@ -469,6 +469,13 @@ def selection_score(scalars: dict) -> tuple:
     return (scalars["eval/success_rate"], -math.inf if lateral is None else -lateral, scalars["eval/return"])
 
 
+def selection_text(score: tuple) -> str:
+    """A `selection_score` in the words of a validation line."""
+    success_rate, negative_lateral, total = score
+    return validation_text({"eval/success_rate": success_rate, "eval/return": total,
+                            "eval/lateral_error": None if negative_lateral == -math.inf else -negative_lateral})
+
+
 def read_init_policy(path: str, config: Config) -> dict:
     """The policy file of --init_policy, or ValueError when its actor's network is not `config`'s.
 
@@ -543,6 +550,8 @@ def train(settings: RunSettings, config: Config, logdir: str, resume: bool = Fal
             orphans = run.remove_orphans(trainer.replay_file)
             progress.say(f"resumed {logdir} at env step {trainer.step}"
                          + (f"; removed what a kill left: {', '.join(orphans)}" if orphans else ""))
+            if trainer.best_validation is not None:
+                progress.resumed(selection_text(trainer.best_validation))
         else:
             removed = run.prepare_fresh(dict(settings=settings_record(settings), config=rundir.jsonable(config)))
             if removed:
