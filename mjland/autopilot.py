@@ -164,8 +164,9 @@ class Autopilot:
         ground_speed = max(math.hypot(vx, vy), 1.0)
         track = math.atan2(vy, vx)
         height = z - self.BELLY_HEIGHT
+        axes = self._body_axes(roll, pitch, yaw)
         if self._gust_speed:
-            self._measure_wind(fields)
+            self._measure_wind(fields, axes)
         flare_tau, flare_final_sink, k_gamma = (
             (self.GUST_FLARE_TAU, self.GUST_FLARE_FINAL_SINK, self.GUST_K_GAMMA) if self._gust_speed
             else (self.FLARE_TAU, self.FLARE_FINAL_SINK, self.K_GAMMA))
@@ -232,7 +233,7 @@ class Autopilot:
                         -SURFACE_LIMIT, SURFACE_LIMIT)
         # Sideslip of the velocity through the told (mean) air, body y left: beta > 0 is air from the right.
         air_velocity = np.array([vx, vy, vz]) - self._wind
-        beta = math.asin(_clip(-self._body_lateral(air_velocity, roll, pitch, yaw)
+        beta = math.asin(_clip(-self._body_lateral(air_velocity, axes)
                                / max(float(np.linalg.norm(air_velocity)), 1.0), -1.0, 1.0))
         # In a told wind a yaw damper, on the rate beyond a coordinated turn's (g sin(bank) / V, the slip's
         # bank aside), holds the nose against the weathercock moment; in calm air it would only slow the turns.
@@ -241,14 +242,14 @@ class Autopilot:
         rudder = _clip(self.slip_rudder(slip_cmd) + self.K_SIDESLIP * (beta - slip_cmd) + yaw_damping, -SURFACE_LIMIT, SURFACE_LIMIT)
         return np.array([aileron, -aileron, elevator, rudder, self.FLAPS, throttle])
 
-    def _measure_wind(self, fields):
+    def _measure_wind(self, fields, axes):
         """Low-passes the horizontal wind the air data measure into the one the law flies against.
 
         The measurement is the ground velocity less the air-relative velocity (pitot and vanes,
-        body frame) turned into the world: the mean wind plus the gust the aircraft is in.
+        body frame; `axes` as `_body_axes` gives them) turned into the world: the mean wind plus the
+        gust the aircraft is in.
         """
-        air_velocity = self._world_from_body(fields["air_velocity"], *fields["attitude"])
-        measured = np.asarray(fields["velocity"], dtype=float) - air_velocity
+        measured = np.asarray(fields["velocity"], dtype=float) - self._world_from_body(fields["air_velocity"], axes)
         measured[2] = self._mean_wind[2]
         self._wind += min(self._dt / self.AIR_DATA_WIND_TAU, 1.0) * (measured - self._wind)
 
@@ -333,24 +334,27 @@ class Autopilot:
 
     @staticmethod
     def _body_axes(roll, pitch, yaw):
-        """R = Rz(yaw) Ry(-pitch) Rx(roll): its columns are the body FLU axes in the world."""
+        """The body FLU x, y and z axes in the world: the columns of R = Rz(yaw) Ry(-pitch) Rx(roll).
+
+        Plain floats, once per command: numpy's small-array overhead would cost more than the law.
+        """
         cr, sr = math.cos(roll), math.sin(roll)
         cp, sp = math.cos(-pitch), math.sin(-pitch)
         cy, sy = math.cos(yaw), math.sin(yaw)
-        return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                         [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                         [-sp, cp * sr, cp * cr]])
+        return ((cy * cp, sy * cp, -sp),
+                (cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr),
+                (cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr))
 
-    @classmethod
-    def _world_from_body(cls, vector, roll, pitch, yaw):
-        """World components of a body-FLU vector."""
-        return cls._body_axes(roll, pitch, yaw) @ np.asarray(vector, dtype=float)
+    @staticmethod
+    def _world_from_body(vector, axes):
+        """World components (an array) of a body-FLU vector, `axes` as `_body_axes` gives them."""
+        return np.array([sum(v * axis[i] for v, axis in zip(vector, axes)) for i in range(3)])
 
-    @classmethod
-    def _body_lateral(cls, velocity, roll, pitch, yaw):
-        """Body-FLU y component (m/s) of a world-frame velocity."""
+    @staticmethod
+    def _body_lateral(velocity, axes):
+        """Body-FLU y component (m/s) of a world-frame velocity, `axes` as `_body_axes` gives them."""
         vx, vy, vz = velocity
-        y_axis = cls._body_axes(roll, pitch, yaw)[:, 1]
+        y_axis = axes[1]
         return vx * y_axis[0] + vy * y_axis[1] + vz * y_axis[2]
 
 

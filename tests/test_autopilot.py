@@ -181,15 +181,23 @@ def test_air_data_wind_estimate_low_passes_ground_less_air_velocity():
     dt / AIR_DATA_WIND_TAU each step; without turbulence it stays the told wind."""
     from mjland.autopilot import Autopilot
     from mjland.tasks import STATE_SLICES, STATE_SIZE
-    # A quarter turn of yaw puts body x along world +y; body y (left) along world -x.
-    assert Autopilot._world_from_body((1.0, 2.0, 3.0), 0.0, 0.0, math.pi / 2) == pytest.approx((-2.0, 1.0, 3.0))
+    # A quarter turn of yaw puts body x along world +y and body y (left) along world -x; nose 90 deg up,
+    # body x along world +z; right wing 90 deg down, body y (left) along world +z.
+    quarter = math.pi / 2
+    assert Autopilot._world_from_body((1.0, 2.0, 3.0), Autopilot._body_axes(0.0, 0.0, quarter)) == pytest.approx(
+        (-2.0, 1.0, 3.0))
+    assert Autopilot._world_from_body((1.0, 0.0, 0.0), Autopilot._body_axes(0.0, quarter, 0.0)) == pytest.approx(
+        (0.0, 0.0, 1.0))
+    assert Autopilot._world_from_body((0.0, 1.0, 0.0), Autopilot._body_axes(quarter, 0.0, 0.0)) == pytest.approx(
+        (0.0, 0.0, 1.0))
     roll, pitch, yaw = 0.2, -0.1, 0.7
-    body_y = Autopilot._world_from_body((0.0, 1.0, 0.0), roll, pitch, yaw)
+    axes = Autopilot._body_axes(roll, pitch, yaw)
+    body_y = Autopilot._world_from_body((0.0, 1.0, 0.0), axes)
     velocity = np.array([9.0, 1.5, -0.8])
-    assert Autopilot._body_lateral(velocity, roll, pitch, yaw) == pytest.approx(velocity @ body_y)
+    assert Autopilot._body_lateral(velocity, axes) == pytest.approx(velocity @ body_y)
 
     air_world = np.array([10.0, -1.0, -0.5])   # air-relative velocity; the wind is velocity - air_world
-    rotation = np.column_stack([Autopilot._world_from_body(axis, roll, pitch, yaw) for axis in np.eye(3)])
+    rotation = np.column_stack([Autopilot._world_from_body(axis, axes) for axis in np.eye(3)])
     state = np.zeros(STATE_SIZE)
     state[STATE_SLICES["position"]] = (-30.0, 0.0, 8.0)
     state[STATE_SLICES["velocity"]] = velocity
