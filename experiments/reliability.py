@@ -165,10 +165,16 @@ def probe_corruption(workdir: str, rng: random.Random) -> tuple:
 def probe_lock(workdir: str, rng: random.Random) -> tuple:
     run = os.path.join(workdir, "locked")
     shutil.rmtree(run, ignore_errors=True)
-    first = train(run, wait=False)
+    first = train(run, "--steps", "200", wait=False)
     while first.poll() is None and not os.path.exists(os.path.join(run, "flags.json")):
         time.sleep(0.2)
-    second = train(run, "--seed", "1")
+    # Held (stopped, not exited) while the second process starts: the lock is that of a live process
+    # however long the second one takes, and the first one's run can be short.
+    first.send_signal(signal.SIGSTOP)
+    try:
+        second = train(run, "--seed", "1")
+    finally:
+        first.send_signal(signal.SIGCONT)
     first.wait()
     refused = one_line_error(second, f"(PID {first.pid})")
     with open(os.path.join(run, "metrics.csv")) as f:

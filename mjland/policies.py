@@ -38,6 +38,8 @@ def observations(spec: str) -> dict:
     """The `mjland.load` options of what the policy `spec` reads beside the image: the autopilot the
     state, an actor whose preset reads the onboard sensors those (its policy file says so)."""
     if spec.endswith(".pt") or os.path.sep in spec:
+        if not os.path.isfile(spec):   # before torch loads: a mistyped path is answered at once
+            raise FileNotFoundError(f"{spec}: no such file")
         from mjland.agent.checkpoint import load_policy_file
         return dict(sensors=load_policy_file(spec)["config"].actor_sensors)
     return dict(state=spec == "autopilot")

@@ -303,12 +303,13 @@ def test_expert_labels_are_the_cloning_target_of_every_sample():
     cloned, relabelled = DDPG(config, SPEC, 21, seed=0), DDPG(dataclasses.replace(config, bc_weight=50.0), SPEC, 21,
                                                              seed=0)
     before = distance(cloned)
-    for _ in range(100):
+    # 80 updates: measured 0.029 and 0.027 of the distance before, the executed actions' 4.3 times further.
+    for _ in range(80):
         cloned.behaviour_cloning_update(batch)
         relabelled.update(batch)
     assert distance(cloned) < 0.1 * before and distance(relabelled) < 0.3 * before
     plain = DDPG(dataclasses.replace(config, expert_labels=False), SPEC, 21, seed=0)
-    for _ in range(100):
+    for _ in range(80):
         plain.behaviour_cloning_update(batch)   # the executed actions instead: further from the labels
     assert distance(plain) > 3 * distance(cloned)
 

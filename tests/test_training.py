@@ -452,9 +452,11 @@ def test_without_resume_files_the_run_keeps_only_record_metrics_and_policies(tmp
 
 def test_the_printed_disk_estimate_matches_the_run_directory(tmp_path):
     out = io.StringIO()
-    # 1,500 steps: the replay must dominate the directory as in a real run; the size needs no updates.
-    settings, config = _settings(steps=1500, eval_every=1500, checkpoint_every=1500), _config(update_every=1000)
-    run = trainer.train(settings, config, str(tmp_path / "run"), progress=Progress(1500, stream=out, interactive=False))
+    # A full replay (1,000 slots, 1,100 steps) dominates the directory as in a real run (its demonstrations'
+    # lengths are the estimate's guess); the size needs no updates.
+    settings = _settings(steps=1100, eval_every=1100, checkpoint_every=1100)
+    config = _config(update_every=1000, replay_capacity=1000)
+    run = trainer.train(settings, config, str(tmp_path / "run"), progress=Progress(1100, stream=out, interactive=False))
     printed = next(line for line in out.getvalue().splitlines() if "will hold about" in line)
     estimate = trainer.expected_size_bytes(settings, config, run.agent)
     assert trainer.gigabytes(estimate) in printed

@@ -64,8 +64,8 @@ def resumed_sweep(tmp_path_factory):
     root = tmp_path_factory.mktemp("sweep")
     out, grid = root / "out", root / "grid.json"
     grid.write_text(json.dumps(dict(agents=["paper"], seeds=[0, 1], set=TINY_GRID)))
-    argv = [f"--grid={grid}", f"--out={out}", "--steps=240", "--eval_every=120", "--eval_episodes=1",
-            "--checkpoint_every=60"]
+    argv = [f"--grid={grid}", f"--out={out}", "--steps=160", "--eval_every=80", "--eval_episodes=1",
+            "--checkpoint_every=40"]
     trials = trials_of(argv)
     done, victim = (str(out / t.name) for t in trials)
     # Ray starts its workers at nice 15: beside the other test worker (pytest -n) they would barely run.
@@ -108,7 +108,7 @@ def test_a_sweep_trains_each_trial_in_its_run_directory(resumed_sweep):
         assert recorded["settings"]["threads"] == 1 and recorded["settings"]["device"] == "cpu"   # 1 CPU a trial
         assert recorded["config"]["actor_hidden"] == [16] and recorded["settings"]["perturb"] is True
         steps = validations(run)
-        assert len(steps) == 2 and min(steps) >= 120 and max(steps) >= 240   # every 120 env steps, and at the end
+        assert len(steps) == 2 and min(steps) >= 80 and max(steps) >= 160   # every 80 env steps, and at the end
         assert load_policy_file(str(run / "policy_last.pt"))["step"] == max(steps)
         # Tune received every validation, in the trial's own directory name (the killed trial's in
         # both invocations: a validation logged after its checkpoint is flown again).
@@ -146,8 +146,8 @@ def test_a_killed_sweep_resumes_without_rerunning_its_finished_trial(resumed_swe
     checkpoint_step = resumed_sweep["checkpoint_step"]
     assert [r for r in metrics_rows(killed) if int(r["step"]) <= checkpoint_step] == resumed_sweep["kept"]
     steps = [int(r["step"]) for r in metrics_rows(killed) if r["name"] == "eval/success_rate"]
-    assert steps == sorted(set(steps)) and steps[-1] >= 240
-    assert load_policy_file(os.path.join(killed, "policy_last.pt"))["step"] >= 240
+    assert steps == sorted(set(steps)) and steps[-1] >= 160
+    assert load_policy_file(os.path.join(killed, "policy_last.pt"))["step"] >= 160
 
 
 def test_grid_names_orders_and_types_its_trials():

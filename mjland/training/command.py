@@ -106,6 +106,8 @@ def main(argv):
     settings = settings_from_flags(values)
     config = preset(values.agent, **agent_overrides(values))
     logdir = values.logdir or os.path.join("runs", f"{settings.task}-{settings.agent}-seed{settings.seed}")
+    if settings.init_policy and not values.resume and not os.path.isfile(settings.init_policy):
+        raise FileNotFoundError(f"--init_policy {settings.init_policy}: no such file")   # before torch loads
     from mjland.training.trainer import TrainingDiverged, result_summary, train   # torch: after the flags
     try:
         trainer = train(settings, config, logdir, values.resume)
