@@ -85,7 +85,12 @@ class Autopilot:
     COURSE_MARGIN = math.radians(10)     # the L1 course stays this far inside the task's yaw border
     COURSE_FLOOR = math.radians(3)       # ... but may always converge this steeply
     WIND_COURSE_MARGIN = math.radians(7)   # in a told wind, where the crab limit and yaw damper guard the nose
+    # In a told mean wind the border's tracks into it are shallow (11 deg at 3 m/s): after an overshoot
+    # downwind of the centreline, L1 may come back this steeply (the crab limit holds the nose, a slip
+    # makes up the rest), and the tangent arc takes over only beyond WIND_ARC_MIN_HEADING.
+    WIND_COURSE_FLOOR = math.radians(18)
     ARC_MIN_HEADING = math.radians(12)   # converging faster than this: fly a tangent arc
+    WIND_ARC_MIN_HEADING = math.radians(21)
     ROLL_IN_TIME = 1.2           # s, lateral distance allowed for rolling into the arc
     BANK_LIMIT = math.radians(30)
     BANK_MARGIN = math.radians(3)   # below the task's roll border
@@ -214,7 +219,8 @@ class Autopilot:
         # Lateral: an arc tangent to the centreline while converging at a large angle, else L1.
         heading_error = math.atan2(math.sin(track), math.cos(track))   # track relative to +x
         converging = y * math.sin(track) < 0.0
-        if converging and abs(heading_error) > self.ARC_MIN_HEADING:
+        arc_min_heading = self.WIND_ARC_MIN_HEADING if self._mean_wind.any() else self.ARC_MIN_HEADING
+        if converging and abs(heading_error) > arc_min_heading:
             # Lateral room left once the bank is established (rolling in takes time).
             banked = _clip(roll * math.copysign(1.0, heading_error) / self._bank_limit, 0.0, 1.0)
             room = abs(y) - ground_speed * self.ROLL_IN_TIME * (1.0 - banked) * abs(math.sin(heading_error))
@@ -297,17 +303,18 @@ class Autopilot:
 
         The border holds the nose, which crabs along the air-relative velocity: the courses are
         the ground tracks of the limiting headings flown at `airspeed` (m/s) in the told wind,
-        widened to keep COURSE_FLOOR either side of the runway's (a slip makes up the rest). Into
-        the wind those tracks converge slowly, so in a told wind the margin is the smaller
-        WIND_COURSE_MARGIN.
+        widened to keep COURSE_FLOOR (WIND_COURSE_FLOOR in a told mean wind) either side of the
+        runway's (a slip makes up the rest). Into the wind those tracks converge slowly, so in a
+        told wind the margin is the smaller WIND_COURSE_MARGIN.
         """
         yaw_range = getattr(self._env.task, "yaw_range", None)   # None before the first reset
         if yaw_range is None:
             return -math.pi, math.pi
         margin = self.WIND_COURSE_MARGIN if self._wind.any() else self.COURSE_MARGIN
+        floor = self.WIND_COURSE_FLOOR if self._mean_wind.any() else self.COURSE_FLOOR
         lo = self.ground_track(yaw_range[0] + margin, airspeed)
         hi = self.ground_track(yaw_range[1] - margin, airspeed)
-        return min(lo, -self.COURSE_FLOOR), max(hi, self.COURSE_FLOOR)
+        return min(lo, -floor), max(hi, floor)
 
     def ground_track(self, heading, airspeed):
         """Ground track (rad, left of +x) of flying `heading` (rad) at `airspeed` (m/s) without sideslip."""

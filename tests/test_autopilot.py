@@ -315,6 +315,25 @@ def test_autopilot_lands_a_random_start_in_crosswind_that_the_wind_blind_law_mis
     assert not blind["landed"] and "lateral" in blind["missed_limits"], blind
 
 
+@pytest.mark.parametrize("floor", [True, False])
+def test_a_crosswise_start_with_the_wind_behind_it_comes_back_from_its_overshoot(floor, monkeypatch):
+    """A crosswise land_random start 25.5 m off the centreline with a 3 m/s crosswind behind its leg cannot
+    turn inside that room: it overshoots by 14 m. With WIND_COURSE_FLOOR L1 comes back at 18 deg of track
+    and it lands; held to the border's track into the wind (11 deg) it touches down 2.7 m off the line."""
+    from mjland.autopilot import Autopilot
+    from mjland.tasks import RANDOM_BORDERS, Start, _environment
+    if not floor:
+        monkeypatch.setattr(Autopilot, "WIND_COURSE_FLOOR", Autopilot.COURSE_FLOOR)
+        monkeypatch.setattr(Autopilot, "WIND_ARC_MIN_HEADING", Autopilot.ARC_MIN_HEADING)
+    env = _environment(Start((-6.45, 25.52, 12.03), math.radians(-93.26), 10.97), RANDOM_BORDERS,
+                       image_pipeline=None, weather=mjland.Weather(wind=(0.0, -3.0, 0.0)))
+    outcome, _ = fly(env, mjland.load_policy("autopilot", env))
+    if floor:
+        assert outcome["landed"], outcome
+    else:
+        assert not outcome["landed"] and outcome["lateral_error"] > 1.0, outcome
+
+
 def test_told_wind_is_refused_unless_three_finite_numbers():
     from mjland.autopilot import Autopilot
     env = mjland.load("land_case1")
