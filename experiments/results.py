@@ -191,35 +191,23 @@ def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print, 
     unknown = sorted(set(fly) - set(FLOWN))
     if unknown or not fly:
         raise ValueError(f"fly: {unknown or 'nothing'}; choose from {', '.join(FLOWN)}")
-    recorded = json.load(open(RESULTS_JSON)) if os.path.exists(RESULTS_JSON) else {}
-    results = {}
     for task in tasks:
         if not os.path.exists(policy_path(task)):
             raise ValueError(f"{policy_path(task)}: no shipped policy for {task}")
-        results[task] = {}
-        for condition, (count, perturb, level) in CONDITIONS.items():
-            if task == "land_random" and count == 1:
-                continue
-            perturb = perturb and task != "land_random"
-            if task == "land_random":
-                condition = condition.replace("perturbed", "random")
-            for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot")):
-                if label in fly:
-                    result = evaluation.evaluate_policy(task, spec, count or episodes, seed, Weather(turbulence=level),
-                                                        perturb=perturb)
-                    summary = result["summary"]
-                    progress(f"{task} | {condition} | {label}: landed {summary['success_rate']:.0%}")
-                else:
-                    summary = _recorded_cell(recorded, seed, task, condition, label, count or episodes)
-                results[task].setdefault(condition, {})[label] = summary
-        if task == "land_random":   # the generalist on each paper case's own fixed start, by that case's rules
-            for case in PAPER:
-                condition = f"{case} fixed start"
-                cells = {label: evaluation.evaluate_policy(case, spec, 1, seed)["summary"] if label in fly
-                         else _recorded_cell(recorded, seed, task, condition, label, 1)
-                         for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot"))}
-                results[task][condition] = cells
-                progress(f"{task} | {condition} | policy: landed {cells['policy']['success_rate']:.0%}")
+    recorded = json.load(open(RESULTS_JSON)) if os.path.exists(RESULTS_JSON) else {}
+    cells = list(_report_cells(tasks, episodes))
+    # Every kept cell is checked before anything flies: a refusal comes at once, not after hours.
+    kept = {(task, condition, label): _recorded_cell(recorded, seed, task, condition, label, count)
+            for task, condition, label, _, _, count, _, _ in cells if label not in fly}
+    results = {}
+    for task, condition, label, spec, flown_task, count, perturb, level in cells:
+        if label in fly:
+            summary = evaluation.evaluate_policy(flown_task, spec, count, seed, Weather(turbulence=level),
+                                                 perturb=perturb)["summary"]
+            progress(f"{task} | {condition} | {label}: landed {summary['success_rate']:.0%}")
+        else:
+            summary = kept[task, condition, label]
+        results.setdefault(task, {}).setdefault(condition, {})[label] = summary
     # Merge with the file as it is now (an evaluation of other tasks may have finished meanwhile). One
     # table holds one set of starts: tasks evaluated on another seed are dropped.
     merged = json.load(open(RESULTS_JSON)) if os.path.exists(RESULTS_JSON) else {}
@@ -231,6 +219,24 @@ def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print, 
     os.makedirs(DOCS, exist_ok=True)
     atomic_write_json(dict(sorted(merged.items()), episodes_seed=seed), RESULTS_JSON)
     return merged
+
+
+def _report_cells(tasks, episodes: int):
+    """The report's cells in order: (task, condition, label, policy spec, task flown, episodes, perturb,
+    turbulence level). The generalist is also flown on each paper case's own fixed start, by that case's
+    rules."""
+    for task in tasks:
+        for condition, (count, perturb, level) in CONDITIONS.items():
+            if task == "land_random" and count == 1:
+                continue
+            if task == "land_random":
+                condition = condition.replace("perturbed", "random")
+            for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot")):
+                yield task, condition, label, spec, task, count or episodes, perturb and task != "land_random", level
+        if task == "land_random":
+            for case in PAPER:
+                for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot")):
+                    yield task, f"{case} fixed start", label, spec, case, 1, False, None
 
 
 def _recorded_cell(recorded: dict, seed: int, task: str, condition: str, label: str, episodes: int) -> dict:

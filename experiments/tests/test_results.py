@@ -130,10 +130,11 @@ def test_evaluate_can_fly_the_autopilot_alone_and_keep_the_policy_cells(tmp_path
     assert flown == ["autopilot"]
     assert cells["land_case1"]["perturbed starts"]["policy"]["success_rate"] == 0.75
     before = (tmp_path / "results.json").read_text()
+    flown.clear()
     for episodes, seed in ((3, 7), (2, 8)):
         with pytest.raises(ValueError, match="no policy result for land_case1 | perturbed starts"):
             results.evaluate_all(["land_case1"], episodes, seed=seed, progress=lambda line: None, fly=["autopilot"])
-    assert (tmp_path / "results.json").read_text() == before
+    assert flown == [] and (tmp_path / "results.json").read_text() == before   # refused before flying
     with pytest.raises(ValueError, match="pilot"):
         results.evaluate_all(["land_case1"], 2, seed=7, fly=["pilot"])
 
