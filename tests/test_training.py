@@ -218,7 +218,8 @@ def test_a_run_directory_takes_one_process_at_a_time(tmp_path):
         stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "locked"
-        with pytest.raises(rundir.RunDirectoryInUse, match=f"in use by another training process \\(PID {holder.pid}\\)"):
+        refusal = f"in use by another training process \\(PID {holder.pid}\\)"
+        with pytest.raises(rundir.RunDirectoryInUse, match=refusal):
             _train(_settings(steps=30), _config(), logdir)
         assert os.listdir(logdir) == [rundir.LOCK]          # the refused run wrote nothing
     finally:
@@ -257,7 +258,8 @@ def test_nan_stops_training_with_an_accurate_note_on_the_checkpoint(short_run, t
     assert open(os.path.join(logdir, "checkpoint.pt"), "rb").read() == saved
     monkeypatch.undo()
     monkeypatch.setattr(DDPG, "behaviour_cloning_update", lambda self, batch: float("nan"))
-    with pytest.raises(trainer.TrainingDiverged, match="non-finite behaviour_cloning_loss .* no checkpoint was written"):
+    with pytest.raises(trainer.TrainingDiverged,
+                       match="non-finite behaviour_cloning_loss .* no checkpoint was written"):
         _train(_settings(steps=60), _config(), tmp_path / "cloning")
     monkeypatch.undo()
     monkeypatch.setattr(DDPG, "act", lambda self, image, explore, sensors=None: np.full(6, np.nan, np.float32))
