@@ -142,6 +142,9 @@ class Autopilot:
             wind = getattr(self._env.task, "steady_wind", np.zeros(3))
         self._mean_wind = np.asarray(wind, dtype=float)
         self._wind = self._mean_wind.copy()   # what the crab and slip fly against
+        told_mean_wind = bool(self._mean_wind.any())
+        self._arc_min_heading = self.WIND_ARC_MIN_HEADING if told_mean_wind else self.ARC_MIN_HEADING
+        self._course_floor = self.WIND_COURSE_FLOOR if told_mean_wind else self.COURSE_FLOOR
         self._decrabbed = False   # set in the flare, for the rest of the episode
 
     @property
@@ -219,8 +222,7 @@ class Autopilot:
         # Lateral: an arc tangent to the centreline while converging at a large angle, else L1.
         heading_error = math.atan2(math.sin(track), math.cos(track))   # track relative to +x
         converging = y * math.sin(track) < 0.0
-        arc_min_heading = self.WIND_ARC_MIN_HEADING if self._mean_wind.any() else self.ARC_MIN_HEADING
-        if converging and abs(heading_error) > arc_min_heading:
+        if converging and abs(heading_error) > self._arc_min_heading:
             # Lateral room left once the bank is established (rolling in takes time).
             banked = _clip(roll * math.copysign(1.0, heading_error) / self._bank_limit, 0.0, 1.0)
             room = abs(y) - ground_speed * self.ROLL_IN_TIME * (1.0 - banked) * abs(math.sin(heading_error))
@@ -311,10 +313,9 @@ class Autopilot:
         if yaw_range is None:
             return -math.pi, math.pi
         margin = self.WIND_COURSE_MARGIN if self._wind.any() else self.COURSE_MARGIN
-        floor = self.WIND_COURSE_FLOOR if self._mean_wind.any() else self.COURSE_FLOOR
         lo = self.ground_track(yaw_range[0] + margin, airspeed)
         hi = self.ground_track(yaw_range[1] - margin, airspeed)
-        return min(lo, -floor), max(hi, floor)
+        return min(lo, -self._course_floor), max(hi, self._course_floor)
 
     def ground_track(self, heading, airspeed):
         """Ground track (rad, left of +x) of flying `heading` (rad) at `airspeed` (m/s) without sideslip."""
