@@ -134,6 +134,9 @@ def test_evaluate_can_fly_the_autopilot_alone_and_keep_the_policy_cells(tmp_path
     for episodes, seed in ((3, 7), (2, 8)):
         with pytest.raises(ValueError, match="no policy result for land_case1 | perturbed starts"):
             results.evaluate_all(["land_case1"], episodes, seed=seed, progress=lambda line: None, fly=["autopilot"])
+    # The kept autopilot cell comes after the flown policy cell: it is refused before the policy flies.
+    with pytest.raises(ValueError, match="no autopilot result for land_case1 | perturbed starts"):
+        results.evaluate_all(["land_case1"], 3, seed=7, progress=lambda line: None, fly=["policy"])
     assert flown == [] and (tmp_path / "results.json").read_text() == before   # refused before flying
     with pytest.raises(ValueError, match="pilot"):
         results.evaluate_all(["land_case1"], 2, seed=7, fly=["pilot"])
