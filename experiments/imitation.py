@@ -18,9 +18,10 @@ replay, which holds each frame's label and privileged flight state (mjland.tasks
         --policy policies/land_random.pt
 
 Commands are compared in normalised units (each scaled to [-1, 1] by the action spec's range, as the
-cloning loss does). The held-out transitions are the replay's first HELD_OUT_FRACTION of ring slots:
-contiguous, so they are mostly whole episodes the fits never saw. An actor trained on this replay may
-have trained on them too: score actors saved before those slots were last written, or from other runs.
+cloning loss does). The held-out transitions are the replay's latest HELD_OUT_FRACTION of episodes,
+whole: the fits never see them, and they are flown by the run's latest actor, the states that matter
+now. An actor of the same run saved after they were flown has trained on them: score actors saved
+before (the run's checkpoints at an earlier step) or from other runs.
 """
 
 import numpy as np
@@ -36,6 +37,7 @@ from mjland.tasks import STATE_LAYOUT
 
 COMMANDS = SURFACES + ("throttle",)   # the action's order (the scene's actuators)
 HELD_OUT_FRACTION = 0.1
+MIN_EPISODES = 10   # the held-out tenth is at least one whole episode
 # What each row's MLP reads, by STATE_LAYOUT field.
 ONE_FRAME = ("position", "attitude")   # what one camera frame shows
 STATE_SUBSETS = {
@@ -107,15 +109,18 @@ def fit_state_model(inputs, targets, updates: int, seed: int = 0):
 
 
 def split(replay: ImageReplay):
-    """(training, held-out) slot indices of the replay's labelled transitions."""
+    """(training, held-out) slot indices of the replay's labelled transitions: the held-out ones are the
+    latest HELD_OUT_FRACTION of its episodes, whole, which no fit sees."""
     if not replay.label_dim or not replay.state_dim:
         raise ValueError("the replay holds no expert labels or no flight state: it must come from a run "
                          "with expert_labels (the `dagger` preset) and a state critic")
     slots = replay.valid_slots()
-    held = slots < int(HELD_OUT_FRACTION * replay.capacity)
-    if held.all() or not held.any():
-        raise ValueError(f"the replay's {len(slots)} labelled transitions do not fill both the held-out "
-                         f"first {HELD_OUT_FRACTION:.0%} of its {replay.capacity} slots and the rest")
+    episodes = replay.episode_numbers(slots)
+    count = int(episodes.max()) + 1 if len(slots) else 0
+    if count < MIN_EPISODES:
+        raise ValueError(f"the replay holds {count} episode{'' if count == 1 else 's'}: holding out the latest {HELD_OUT_FRACTION:.0%} "
+                         f"of them needs at least {MIN_EPISODES}")
+    held = episodes >= count - round(HELD_OUT_FRACTION * count)
     return slots[~held], slots[held]
 
 

@@ -79,6 +79,19 @@ def test_ring_wraparound_never_mixes_episodes_or_laps():
         assert all((e, s) in writes[-capacity:] for e, s in zip(next_episodes, next_steps))
 
 
+def test_episodes_are_numbered_in_the_order_written_from_the_oldest_kept():
+    capacity = 7
+    buffer = ImageReplay(capacity, image_shape=SHAPE, action_dim=1)
+    written = 0
+    for episode, length in enumerate([3, 1, 5, 2, 9, 4, 1]):
+        _episode(buffer, episode, [1.0] * length, terminal=episode % 2 == 0)
+        written += length + 1
+        slots = np.arange(min(written, capacity))
+        kept, _ = _tags(buffer.observations(slots)[0])
+        # The oldest episode the ring still holds is 0, however much of it was overwritten.
+        np.testing.assert_array_equal(buffer.episode_numbers(slots), np.searchsorted(np.unique(kept), kept))
+
+
 def test_episode_longer_than_capacity():
     buffer = ImageReplay(5, image_shape=SHAPE, action_dim=1)
     _episode(buffer, 0, [1.0] * 12, terminal=False)

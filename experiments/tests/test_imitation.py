@@ -109,10 +109,31 @@ def test_a_replay_without_labels_is_refused_by_name():
         imitation.imitation_gap(replay)
 
 
+def _add_episodes(replay, count, steps=50):
+    """Appends `count` episodes of `steps` labelled transitions of blank frames."""
+    for _ in range(count):
+        replay.add_first(np.zeros((8, 8, 1), np.uint8), np.zeros(STATE_SIZE))
+        for _ in range(steps):
+            replay.add(np.zeros(6), 1.0, 1.0, np.zeros((8, 8, 1), np.uint8), np.zeros(STATE_SIZE), np.zeros(6))
+
+
+def test_the_held_out_frames_are_the_latest_tenth_of_whole_episodes():
+    replay = ImageReplay(1000, (8, 8, 1), state_dim=STATE_SIZE, label_dim=6)
+    _add_episodes(replay, 20, steps=30)   # 31 slots each: 620 written, the ring not yet wrapped
+    train, held = imitation.split(replay)
+    # Episodes 18 and 19: their frames but each one's final frame (which starts no transition).
+    np.testing.assert_array_equal(held, [s for s in range(18 * 31, 20 * 31) if (s + 1) % 31])
+    assert len(train) + len(held) == len(replay) == 600
+    # Wrapped, by 54 slots: the latest episodes again, wherever in the ring they lie (the partial oldest
+    # one counts as an episode: 33 kept, 3 held out).
+    _add_episodes(replay, 14, steps=30)
+    _, held = imitation.split(replay)
+    latest = [n % 1000 for n in range(31 * 31, 34 * 31) if (n + 1) % 31]
+    np.testing.assert_array_equal(held, sorted(latest))
+
+
 def test_a_replay_too_short_to_hold_out_is_refused():
     short = ImageReplay(3000, (8, 8, 1), state_dim=STATE_SIZE, label_dim=6)
-    short.add_first(np.zeros((8, 8, 1), np.uint8), np.zeros(STATE_SIZE))
-    for _ in range(50):   # every transition lies in the held-out first tenth of the slots
-        short.add(np.zeros(6), 1.0, 1.0, np.zeros((8, 8, 1), np.uint8), np.zeros(STATE_SIZE), np.zeros(6))
-    with pytest.raises(ValueError, match="held-out"):
+    _add_episodes(short, 9)   # nine whole episodes: a tenth of them is not one
+    with pytest.raises(ValueError, match="holds 9 episodes: holding out the latest 10% of them needs at least 10"):
         imitation.imitation_gap(short)

@@ -164,6 +164,18 @@ class ImageReplay:
         return (self._stacked(self._frame, history),
                 self._stacked(self._sensors, history) if self.sensor_dim else None)
 
+    def episode_numbers(self, slots) -> np.ndarray:
+        """The episode of the frame at each slot, numbered in the order written: 0 is the oldest episode
+        the ring holds (in a wrapped ring, the remains of one whose start was overwritten)."""
+        oldest = (self._pos + 1 - self._size) % self.capacity
+        written = (oldest + np.arange(self._size)) % self.capacity
+        # A frame starts an episode unless a valid transition leads to it (never so for the oldest: the
+        # slot before it is the latest frame, or unwritten).
+        starts = ~self._valid[(written - 1) % self.capacity]
+        numbers = np.full(self.capacity, -1)
+        numbers[written] = np.cumsum(starts) - 1
+        return numbers[np.asarray(slots)]
+
     def history_slots(self, slots, frame_stack=1, stride=1) -> list:
         """The k slot arrays whose frames sample() stacks for the transitions at `slots`, oldest first."""
         return self._history(np.asarray(slots), frame_stack, stride)
