@@ -118,8 +118,8 @@ def split(replay: ImageReplay):
     episodes = replay.episode_numbers(slots)
     count = int(episodes.max()) + 1 if len(slots) else 0
     if count < MIN_EPISODES:
-        raise ValueError(f"the replay holds {count} episode{'' if count == 1 else 's'}: holding out the latest {HELD_OUT_FRACTION:.0%} "
-                         f"of them needs at least {MIN_EPISODES}")
+        raise ValueError(f"the replay holds {count} episode{'' if count == 1 else 's'}: holding out the latest "
+                         f"{HELD_OUT_FRACTION:.0%} of them needs at least {MIN_EPISODES}")
     held = episodes >= count - round(HELD_OUT_FRACTION * count)
     return slots[~held], slots[held]
 

@@ -166,7 +166,8 @@ class ImageReplay:
 
     def episode_numbers(self, slots) -> np.ndarray:
         """The episode of the frame at each slot, numbered in the order written: 0 is the oldest episode
-        the ring holds (in a wrapped ring, the remains of one whose start was overwritten)."""
+        the ring holds (in a wrapped ring, the remains of one whose start was overwritten); -1 for a slot
+        never written."""
         oldest = (self._pos + 1 - self._size) % self.capacity
         written = (oldest + np.arange(self._size)) % self.capacity
         # A frame starts an episode unless a valid transition leads to it (never so for the oldest: the
