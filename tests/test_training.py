@@ -19,6 +19,7 @@ from mjland.agent import checkpoint as ckpt
 from mjland.agent.config import preset
 from mjland.agent.ddpg import DDPG
 from mjland.autopilot import Autopilot
+from mjland.sim.sensors import SENSOR_SIZE
 from mjland.tasks import STATE_SIZE
 from mjland.training import command, rundir, trainer, workers
 from mjland.training.progress import Progress
@@ -433,6 +434,27 @@ def test_init_policy_widens_a_shorter_frame_stack_to_act_as_it_did(short_run, tm
     with pytest.raises(ValueError, match="frame_stack: saved 3, now 1"):
         _train(_settings(init_policy=str(tmp_path / "three" / "policy_last.pt")), _config(), tmp_path / "narrow")
     assert not (tmp_path / "narrow").exists()
+
+
+@pytest.mark.xdist_group("short_run")
+def test_init_policy_widens_an_image_only_actor_to_read_the_sensors_as_it_did(short_run, tmp_path):
+    """A one-image, image-only actor starts a `sensors` actor (4 images 3 steps apart and their readings):
+    it acts as the file did on the newest image whatever the readings say, and learns from them."""
+    single = os.path.join(short_run[1], "policy_last.pt")
+    sensing = dataclasses.replace(_config(), frame_stack=4, history_stride=3, actor_sensors=True)
+    tuned = _fresh_trainer(_settings(steps=30), sensing, tmp_path / "tuned")
+    tuned.load_actor(single)
+    old = mjland.load_policy(single, mjland.load("land_case1"))
+    rng = np.random.default_rng(0)
+    stack = torch.as_tensor(rng.integers(0, 256, (2, 128, 128, 4), dtype=np.uint8))
+    readings = [torch.as_tensor(rng.normal(0.0, 5.0, (2, 4 * SENSOR_SIZE)), dtype=torch.float32) for _ in range(2)]
+    with torch.no_grad():
+        newest = old.actor(stack[..., -1:]).numpy()
+        for sensors in readings:
+            np.testing.assert_allclose(tuned.agent.actor(stack, sensors).numpy(), newest, atol=1e-5)
+    assert not np.allclose(newest, old.actor(stack[..., :1]).detach().numpy())   # the frames differ enough to tell
+    tuned.agent.actor(stack, readings[0]).sum().backward()
+    assert tuned.agent.actor.head[0].weight.grad[:, -4 * SENSOR_SIZE:].abs().sum() > 0   # the readings' weights learn
 
 
 @pytest.mark.xdist_group("averaged_run")

@@ -70,6 +70,19 @@ def widen_frame_stack(first_conv_weight: torch.Tensor, frames: int) -> torch.Ten
     return widened
 
 
+def widen_for_sensors(first_head_weight: torch.Tensor, sensor_features: int) -> torch.Tensor:
+    """An image-only actor head's first weight with the sensor history's input columns added at zero
+    (they follow the image features, as in `Actor.forward`), so the head computes what it did; training
+    then decides what the readings are worth.
+
+    Args:
+      first_head_weight: (width, image features), an image-only `Actor`'s `head.0.weight`.
+      sensor_features: the sensor history's width (`SensorScale.out_features`).
+    """
+    return torch.cat([first_head_weight, first_head_weight.new_zeros(len(first_head_weight), sensor_features)],
+                     dim=1)
+
+
 def mlp(in_features: int, hidden, out_features: int) -> nn.Sequential:
     layers = []
     for width in hidden:

@@ -37,9 +37,9 @@ import mjland
 from mjland.agent import checkpoint as ckpt
 from mjland.agent.buffer import ImageReplay
 from mjland.agent.config import Config, from_saved
-from mjland.agent.ddpg import DDPG
+from mjland.agent.ddpg import DDPG, sensor_readings
 from mjland.agent.history import History
-from mjland.agent.networks import widen_frame_stack
+from mjland.agent.networks import SensorScale, widen_for_sensors, widen_frame_stack
 from mjland.agent.noise import OrnsteinUhlenbeck
 from mjland.autopilot import Autopilot
 from mjland.evaluate import fly, summarise
@@ -479,22 +479,31 @@ def selection_text(score: tuple) -> str:
 def read_init_policy(path: str, config: Config) -> dict:
     """The policy file of --init_policy, or ValueError when its actor's network is not `config`'s.
 
-    A longer frame stack than the file's is allowed for an image-only actor: its actor is widened to
-    read the newest of `config.frame_stack` images as it read its own (`networks.widen_frame_stack`).
+    An image-only actor may be widened to what `config` reads, and then acts as it did:
+    * to a longer frame stack: it reads the newest of `config.frame_stack` images as it read its own
+      (`networks.widen_frame_stack`); from a single image, at any `history_stride`;
+    * to the onboard sensors: their history enters its head through weights that start at zero
+      (`networks.widen_for_sensors`).
     """
     policy = ckpt.load_policy_file(path)
     network = ("conv_channels", "downsample", "normalise_image", "frame_stack", "history_stride", "actor_sensors",
                "actor_hidden")
     theirs, mine = ({k: getattr(c, k) for k in network} for c in (policy["config"], config))
-    if theirs["frame_stack"] < mine["frame_stack"] and not (theirs["actor_sensors"] or mine["actor_sensors"]):
+    actor = dict(policy["actor"])
+    if not theirs["actor_sensors"] and theirs["frame_stack"] < mine["frame_stack"]:
+        if theirs["frame_stack"] == 1:
+            theirs["history_stride"] = mine["history_stride"]   # a single image has no stride
         theirs["frame_stack"] = mine["frame_stack"]
-        first_conv = "encoder.net.0.weight"
-        policy = dict(policy, actor=dict(policy["actor"], **{
-            first_conv: widen_frame_stack(policy["actor"][first_conv], config.frame_stack)}))
+        actor["encoder.net.0.weight"] = widen_frame_stack(actor["encoder.net.0.weight"], config.frame_stack)
+    if not theirs["actor_sensors"] and mine["actor_sensors"] and theirs["frame_stack"] == mine["frame_stack"]:
+        theirs["actor_sensors"] = True
+        scale = SensorScale(sensor_readings(config))
+        actor["head.0.weight"] = widen_for_sensors(actor["head.0.weight"], scale.out_features)
+        actor["sensors.typical"] = scale.typical
     if theirs != mine:
         raise ValueError(f"--init_policy {path}: its actor's network differs from this agent's: "
                          f"{differences(theirs, mine)}")
-    return policy
+    return dict(policy, actor=actor)
 
 
 def differences(saved: dict, current: dict) -> str:
