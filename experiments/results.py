@@ -21,6 +21,7 @@ import dataclasses
 import json
 import os
 import shutil
+import typing
 
 import numpy as np
 from absl import flags
@@ -197,17 +198,17 @@ def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print, 
     recorded = json.load(open(RESULTS_JSON)) if os.path.exists(RESULTS_JSON) else {}
     cells = list(_report_cells(tasks, episodes))
     # Every kept cell is checked before anything flies: a refusal comes at once, not after hours.
-    kept = {(task, condition, label): _recorded_cell(recorded, seed, task, condition, label, count)
-            for task, condition, label, _, _, count, _, _ in cells if label not in fly}
+    kept = {cell: _recorded_cell(recorded, seed, cell.task, cell.condition, cell.label, cell.episodes)
+            for cell in cells if cell.label not in fly}
     results = {}
-    for task, condition, label, spec, flown_task, count, perturb, level in cells:
-        if label in fly:
-            summary = evaluation.evaluate_policy(flown_task, spec, count, seed, Weather(turbulence=level),
-                                                 perturb=perturb)["summary"]
-            progress(f"{task} | {condition} | {label}: landed {summary['success_rate']:.0%}")
+    for cell in cells:
+        if cell.label in fly:
+            summary = evaluation.evaluate_policy(cell.flown_task, cell.spec, cell.episodes, seed,
+                                                 Weather(turbulence=cell.level), perturb=cell.perturb)["summary"]
+            progress(f"{cell.task} | {cell.condition} | {cell.label}: landed {summary['success_rate']:.0%}")
         else:
-            summary = kept[task, condition, label]
-        results.setdefault(task, {}).setdefault(condition, {})[label] = summary
+            summary = kept[cell]
+        results.setdefault(cell.task, {}).setdefault(cell.condition, {})[cell.label] = summary
     # Merge with the file as it is now (an evaluation of other tasks may have finished meanwhile). One
     # table holds one set of starts: tasks evaluated on another seed are dropped.
     merged = json.load(open(RESULTS_JSON)) if os.path.exists(RESULTS_JSON) else {}
@@ -221,10 +222,22 @@ def evaluate_all(tasks, episodes: int, seed: int = REPORT_SEED, progress=print, 
     return merged
 
 
+class ReportCell(typing.NamedTuple):
+    """One cell of the report: `label` ("policy" or "autopilot") flying `spec` on `episodes` starts of
+    `flown_task`, filed under `task` and `condition`."""
+    task: str
+    condition: str
+    label: str
+    spec: str
+    flown_task: str
+    episodes: int
+    perturb: bool
+    level: typing.Optional[str]   # a turbulence level, or None for still air
+
+
 def _report_cells(tasks, episodes: int):
-    """The report's cells in order: (task, condition, label, policy spec, task flown, episodes, perturb,
-    turbulence level). The generalist is also flown on each paper case's own fixed start, by that case's
-    rules."""
+    """The report's `ReportCell`s in order. The generalist is also flown on each paper case's own fixed
+    start, by that case's rules."""
     for task in tasks:
         for condition, (count, perturb, level) in CONDITIONS.items():
             if task == "land_random" and count == 1:
@@ -232,11 +245,12 @@ def _report_cells(tasks, episodes: int):
             if task == "land_random":
                 condition = condition.replace("perturbed", "random")
             for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot")):
-                yield task, condition, label, spec, task, count or episodes, perturb and task != "land_random", level
+                yield ReportCell(task, condition, label, spec, task, count or episodes,
+                                 perturb and task != "land_random", level)
         if task == "land_random":
             for case in PAPER:
                 for label, spec in (("policy", policy_path(task)), ("autopilot", "autopilot")):
-                    yield task, f"{case} fixed start", label, spec, case, 1, False, None
+                    yield ReportCell(task, f"{case} fixed start", label, spec, case, 1, False, None)
 
 
 def _recorded_cell(recorded: dict, seed: int, task: str, condition: str, label: str, episodes: int) -> dict:
