@@ -12,7 +12,7 @@ from mjland.agent import checkpoint as ckpt
 from mjland.agent.config import preset
 from mjland.agent.ddpg import DDPG, soft_update
 from mjland.agent.history import History
-from mjland.agent.networks import Actor, ConvEncoder, ImageCritic
+from mjland.agent.networks import Actor, ConvEncoder, ImageCritic, average_pool
 from mjland.agent.noise import OrnsteinUhlenbeck
 
 SPEC = specs.BoundedArray((6,), np.float64, [-0.35] * 5 + [0.0], [0.35] * 5 + [1.0])
@@ -268,6 +268,20 @@ def test_downsampling_encodes_the_average_pooled_image():
     pooled = images.float().reshape(3, 64, 2, 64, 2, 1).mean((2, 4))
     expected = encoder.net(pooled.permute(0, 3, 1, 2) / 255.0).flatten(1)
     torch.testing.assert_close(encoder(images), expected)
+
+
+@pytest.mark.parametrize("size", [2, 3, 5])
+@pytest.mark.parametrize("frames", [1, 4])
+def test_average_pool_is_avg_pool2d_to_the_bit(size, frames):
+    """The encoder's pooling gives F.avg_pool2d's floats exactly (policies trained with it fly the same),
+    on the permuted view of a uint8 batch as the encoder makes it, and drops a remainder row and column
+    as avg_pool2d does."""
+    images = torch.randint(0, 256, (7, 128, 129, frames), dtype=torch.uint8, generator=torch.Generator().manual_seed(size))
+    x = images.permute(0, 3, 1, 2).float() / 255.0
+    pooled = average_pool(x, size)
+    expected = torch.nn.functional.avg_pool2d(x, size)
+    assert pooled.shape == expected.shape
+    assert torch.equal(pooled, expected)
 
 
 def test_behaviour_cloning_imitates_demonstrated_actions():

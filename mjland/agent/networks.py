@@ -18,7 +18,6 @@ critic joins the action.
 import numpy as np
 import torch
 from torch import nn
-from torch.nn import functional as F
 
 from mjland.sim.sensors import TYPICAL_READING
 
@@ -44,11 +43,24 @@ class ConvEncoder(nn.Module):
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         x = image.permute(0, 3, 1, 2).float() / 255.0       # (B, H, W, k) uint8 -> (B, k, H, W) float
         if self.downsample > 1:
-            x = F.avg_pool2d(x, self.downsample)
+            x = average_pool(x, self.downsample)
         if self.normalise:   # a spread under one grey level is not amplified into noise
             mean, spread = x.mean((2, 3), keepdim=True), x.std((2, 3), keepdim=True)
             x = (x - mean) / spread.clamp_min(1.0 / 255.0)
         return self.net(x).flatten(1)
+
+
+def average_pool(x: torch.Tensor, size: int) -> torch.Tensor:
+    """`F.avg_pool2d(x, size)` to the bit (each window summed in the same row-major order, then divided
+    by its area), as strided additions: on a CPU, on the permuted (B, k, H, W) view of a uint8 batch,
+    avg_pool2d took about a quarter of a `fast` or `recipe` update's time."""
+    height, width = x.shape[2] - x.shape[2] % size, x.shape[3] - x.shape[3] % size
+    total = None
+    for row in range(size):
+        for col in range(size):
+            part = x[:, :, row:height:size, col:width:size]
+            total = part.clone() if total is None else total.add_(part)
+    return total / (size * size)
 
 
 def widen_frame_stack(first_conv_weight: torch.Tensor, frames: int) -> torch.Tensor:
