@@ -12,7 +12,7 @@ from mjland.agent import checkpoint as ckpt
 from mjland.agent.config import preset
 from mjland.agent.ddpg import DDPG, soft_update
 from mjland.agent.history import History
-from mjland.agent.networks import Actor, ConvEncoder, ImageCritic, average_pool
+from mjland.agent.networks import Actor, ConvEncoder, ImageCritic, scaled_image
 from mjland.agent.noise import OrnsteinUhlenbeck
 
 SPEC = specs.BoundedArray((6,), np.float64, [-0.35] * 5 + [0.0], [0.35] * 5 + [1.0])
@@ -259,29 +259,33 @@ def test_a_normalising_encoder_reads_a_gain_or_contrast_change_as_the_same_image
             assert not torch.allclose(plain(changed), plain(image), rtol=1e-3, atol=1e-3)
 
 
-def test_downsampling_encodes_the_average_pooled_image():
-    """downsample=2 is the same encoder run on the 2x2-averaged 64x64 image."""
-    torch.manual_seed(0)
-    encoder = ConvEncoder((4, 4, 4), 128, downsample=2)
-    assert encoder.out_features == 4 * 1 * 1                       # 64 -> 32 -> 16 -> 8 -> 4 -> 2 -> 1
-    images = torch.randint(0, 256, (3, 128, 128, 1), dtype=torch.uint8)
-    pooled = images.float().reshape(3, 64, 2, 64, 2, 1).mean((2, 4))
-    expected = encoder.net(pooled.permute(0, 3, 1, 2) / 255.0).flatten(1)
-    torch.testing.assert_close(encoder(images), expected)
-
-
-@pytest.mark.parametrize("size", [2, 3, 5])
+@pytest.mark.parametrize("size", [1, 2, 3, 5])
 @pytest.mark.parametrize("frames", [1, 4])
-def test_average_pool_is_avg_pool2d_to_the_bit(size, frames):
-    """The encoder's pooling gives F.avg_pool2d's floats exactly (policies trained with it fly the same),
-    on the permuted view of a uint8 batch as the encoder makes it, and drops a remainder row and column
-    as avg_pool2d does."""
+def test_the_scaled_image_is_avg_pool2d_to_the_bit_and_in_its_memory_format(size, frames):
+    """The encoder's input is F.avg_pool2d's of the scaled image exactly, with its strides (a convolution
+    may compute otherwise on another layout), so policies trained with it fly the same; a remainder row
+    and column are dropped as avg_pool2d drops them."""
     images = torch.randint(0, 256, (7, 128, 129, frames), dtype=torch.uint8, generator=torch.Generator().manual_seed(size))
-    x = images.permute(0, 3, 1, 2).float() / 255.0
-    pooled = average_pool(x, size)
-    expected = torch.nn.functional.avg_pool2d(x, size)
-    assert pooled.shape == expected.shape
-    assert torch.equal(pooled, expected)
+    expected = torch.nn.functional.avg_pool2d(images.permute(0, 3, 1, 2).float() / 255.0, size)
+    scaled = scaled_image(images, size)
+    assert scaled.shape == expected.shape and scaled.stride() == expected.stride()
+    assert torch.equal(scaled, expected)
+
+
+@pytest.mark.parametrize("normalise", [False, True])
+@pytest.mark.parametrize("frames", [1, 4])
+def test_a_downsampling_encoder_computes_what_it_computed_on_avg_pool2d(frames, normalise):
+    """A downsampling encoder (the `fast` networks) is its convolutions on avg_pool2d's 64x64 image, to
+    the bit."""
+    torch.manual_seed(frames)
+    encoder = ConvEncoder((16, 32, 32), 128, downsample=2, frames=frames, normalise=normalise)
+    assert encoder.out_features == 32 * 1 * 1                      # 64 -> 32 -> 16 -> 8 -> 4 -> 2 -> 1
+    images = torch.randint(0, 256, (9, 128, 128, frames), dtype=torch.uint8)
+    x = torch.nn.functional.avg_pool2d(images.permute(0, 3, 1, 2).float() / 255.0, 2)
+    if normalise:
+        x = (x - x.mean((2, 3), keepdim=True)) / x.std((2, 3), keepdim=True).clamp_min(1.0 / 255.0)
+    with torch.no_grad():
+        assert torch.equal(encoder(images), encoder.net(x).flatten(1))
 
 
 def test_behaviour_cloning_imitates_demonstrated_actions():

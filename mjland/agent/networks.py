@@ -41,26 +41,39 @@ class ConvEncoder(nn.Module):
                                                      image_size // downsample)).numel()
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
-        x = image.permute(0, 3, 1, 2).float() / 255.0       # (B, H, W, k) uint8 -> (B, k, H, W) float
-        if self.downsample > 1:
-            x = average_pool(x, self.downsample)
+        x = scaled_image(image, self.downsample)
         if self.normalise:   # a spread under one grey level is not amplified into noise
             mean, spread = x.mean((2, 3), keepdim=True), x.std((2, 3), keepdim=True)
             x = (x - mean) / spread.clamp_min(1.0 / 255.0)
         return self.net(x).flatten(1)
 
 
-def average_pool(x: torch.Tensor, size: int) -> torch.Tensor:
-    """`F.avg_pool2d(x, size)` to the bit (each window summed in the same row-major order, then divided
-    by its area), as strided additions: on a CPU, on the permuted (B, k, H, W) view of a uint8 batch,
-    avg_pool2d took about a quarter of a `fast` or `recipe` update's time."""
-    height, width = x.shape[2] - x.shape[2] % size, x.shape[3] - x.shape[3] % size
-    total = None
-    for row in range(size):
-        for col in range(size):
-            part = x[:, :, row:height:size, col:width:size]
-            total = part.clone() if total is None else total.add_(part)
-    return total / (size * size)
+def scaled_image(image: torch.Tensor, downsample: int) -> torch.Tensor:
+    """(B, H, W, k) uint8 -> (B, k, H / d, W / d) float in [0, 1], each pixel the average of a d x d window.
+
+    The floats and the memory format of `F.avg_pool2d(image.permute(0, 3, 1, 2).float() / 255, d)`, to
+    the bit (tested), so policies trained with that fly the same; it took a fifth to a quarter of a `fast`
+    update on a CPU. Here each window position is moved to a whole plane while the pixels are still
+    bytes, and the planes are added in avg_pool2d's row-major order: contiguous additions, several times
+    faster than avg_pool2d on the permuted view.
+
+    Args:
+      image: a uint8 batch of k stacked greyscale frames.
+      downsample: the window's side d (1: no averaging); rows and columns past a multiple of d are dropped.
+    """
+    if downsample == 1:
+        return image.permute(0, 3, 1, 2).float() / 255.0
+    d = downsample
+    batch, height, width, frames = image.shape
+    height, width = height - height % d, width - width % d
+    planes = (image[:, :height, :width].reshape(batch, height // d, d, width // d, d, frames)
+              .permute(2, 4, 0, 1, 3, 5).contiguous().float().div_(255.0))    # (d, d, B, H / d, W / d, k)
+    total = planes[0, 0].clone()
+    for row in range(d):
+        for col in range(d):
+            if row or col:
+                total.add_(planes[row, col])
+    return total.div_(d * d).permute(0, 3, 1, 2)      # avg_pool2d's strides on the permuted view
 
 
 def widen_frame_stack(first_conv_weight: torch.Tensor, frames: int) -> torch.Tensor:
