@@ -52,7 +52,7 @@ def scaled_image(image: torch.Tensor, downsample: int) -> torch.Tensor:
     """(B, H, W, k) uint8 -> (B, k, H / d, W / d) float in [0, 1], each pixel the average of a d x d window.
 
     The floats and the memory format of `F.avg_pool2d(image.permute(0, 3, 1, 2).float() / 255, d)`, to
-    the bit (tested), so policies trained with that fly the same; it took a fifth to a quarter of a `fast`
+    the bit (tested), so policies trained with that fly the same; it took a fifth to a third of a `fast`
     update on a CPU. Here each window position is moved to a whole plane while the pixels are still
     bytes, and the planes are added in avg_pool2d's row-major order: contiguous additions, several times
     faster than avg_pool2d on the permuted view.
