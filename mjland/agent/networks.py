@@ -55,7 +55,7 @@ def scaled_image(image: torch.Tensor, downsample: int) -> torch.Tensor:
     the bit (tested), so policies trained with that fly the same; it took a fifth to a third of a `fast`
     update on a CPU. Here each window position is moved to a whole plane while the pixels are still
     bytes, and the planes are added in avg_pool2d's row-major order: contiguous additions, several times
-    faster than avg_pool2d on the permuted view.
+    faster than avg_pool2d on the permuted view of one frame, a little faster on a stack of four.
 
     Args:
       image: a uint8 batch of k stacked greyscale frames.
@@ -67,12 +67,11 @@ def scaled_image(image: torch.Tensor, downsample: int) -> torch.Tensor:
     batch, height, width, frames = image.shape
     height, width = height - height % d, width - width % d
     planes = (image[:, :height, :width].reshape(batch, height // d, d, width // d, d, frames)
-              .permute(2, 4, 0, 1, 3, 5).contiguous().float().div_(255.0))    # (d, d, B, H / d, W / d, k)
-    total = planes[0, 0].clone()
-    for row in range(d):
-        for col in range(d):
-            if row or col:
-                total.add_(planes[row, col])
+              .permute(2, 4, 0, 1, 3, 5).reshape(d * d, batch, height // d, width // d, frames)
+              .float().div_(255.0))                   # the window's positions in row-major order
+    total = planes[0].clone()
+    for plane in planes[1:]:
+        total.add_(plane)
     return total.div_(d * d).permute(0, 3, 1, 2)      # avg_pool2d's strides on the permuted view
 
 
