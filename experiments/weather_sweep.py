@@ -18,6 +18,10 @@ once. The episodes come from `mjland.evaluate.evaluate_policy` (which flies `fly
 `summarise`). Writes `<out>.md` (the tables), `<out>.json` (each condition's summary) and
 `<out>.png` (landed rate against W20 and against the crosswind), again after every condition, and
 nothing else.
+
+`--reuse FILE` keeps the rows of an earlier sweep's JSON (the same task and seed) whose policy,
+condition and episodes match instead of flying them again: `--reuse <out>.json` continues a sweep that
+was stopped, and the JSON of another sweep adds its policies' rows to this one's table and plot.
 """
 
 import math
@@ -28,7 +32,7 @@ import mjland
 from mjland import cli
 from mjland.autopilot import Autopilot
 from mjland.evaluate import evaluate_policy
-from mjland.files import atomic_write, atomic_write_json, check_writable_file
+from mjland.files import atomic_write, atomic_write_json, check_writable_file, read_json
 from mjland.sim import turbulence
 
 W20_KT = (0, 5, 10, 15, 20, 30)
@@ -44,6 +48,8 @@ flags.DEFINE_integer("policy_episodes", None, "Episodes per condition for the po
 flags.DEFINE_integer("seed", 100, "Seed of the start draws and the turbulence.")
 flags.DEFINE_list("sweeps", list(SWEEPS), f"Sweeps to fly, any of {', '.join(SWEEPS)}.")
 flags.DEFINE_string("out", "docs/weather_sweep", "Output path without extension: writes .md, .json and .png.")
+flags.DEFINE_multi_string("reuse", [], "An earlier sweep's .json (same task and seed) whose rows of these policies "
+                          "and episodes are kept, not flown again; repeat the flag. Its other rows are left out.")
 FLAGS = flags.FLAGS
 
 
@@ -71,8 +77,11 @@ def conditions(sweeps=SWEEPS):
             yield kind, level, weather
 
 
+OUTCOME = ("episodes", "landed", "success_rate", "missed", "lateral_error", "sink_rate", "heading_error_deg")
+
+
 def sweep(task: str, policies, episodes: int, policy_episodes: int, seed: int, sweeps=SWEEPS,
-          on_row=None) -> list:
+          on_row=None, earlier=()) -> list:
     """Flies every policy under every condition; returns one row per (policy, condition).
 
     Args:
@@ -80,26 +89,48 @@ def sweep(task: str, policies, episodes: int, policy_episodes: int, seed: int, s
       episodes: episodes per condition; policy_episodes: the same for policy.pt files.
       sweeps: which of SWEEPS to fly.
       on_row: called with the rows so far after each condition.
+      earlier: rows of an earlier sweep of the same task and seed; a condition whose row for the same
+        policy and episodes is among them is taken from it, not flown.
     """
+    earlier = {(r["policy"], r["sweep"], r["level"], r["episodes"]): r for r in earlier}
     rows = []
     for policy in policies:
         n = policy_episodes if policy.endswith(".pt") else episodes
-        flown = {}   # Weather -> summary: a condition two sweeps share is flown once
+        outcomes = {}   # Weather -> OUTCOME fields: a condition two sweeps share is flown once
         for kind, level, weather in conditions(sweeps):
-            if weather not in flown:
-                flown[weather] = evaluate_policy(task, policy, n, seed, weather)["summary"]
-            summary = flown[weather]
-            row = dict(policy=policy, sweep=kind, level=level, episodes=n,
-                       landed=round(summary["success_rate"] * n), success_rate=summary["success_rate"],
-                       missed=summary["missed"], lateral_error=summary["lateral_error"],
-                       sink_rate=summary["sink_rate"], heading_error_deg=summary["heading_error_deg"])
+            reused = earlier.get((policy, kind, level, n))
+            if reused is not None:
+                outcome = outcomes.setdefault(weather, {k: reused[k] for k in OUTCOME})
+            else:
+                if weather not in outcomes:
+                    summary = evaluate_policy(task, policy, n, seed, weather)["summary"]
+                    outcomes[weather] = dict(episodes=n, landed=round(summary["success_rate"] * n),
+                                             **{k: summary[k] for k in OUTCOME[2:]})
+                outcome = outcomes[weather]
+            row = dict(policy=policy, sweep=kind, level=level, **outcome)
             if kind == "turbulence":
                 row["sigma_u_over_v"] = sigma_u_over_airspeed(level)
             rows.append(row)
             print(f"{policy} {kind} {level:g}: landed {row['landed']}/{n}"
-                  + (f" (sigma_u/V {row['sigma_u_over_v']:.2f})" if kind == "turbulence" else ""), flush=True)
+                  + (f" (sigma_u/V {row['sigma_u_over_v']:.2f})" if kind == "turbulence" else "")
+                  + (" (reused)" if reused is not None else ""), flush=True)
             if on_row:
                 on_row(rows)
+    return rows
+
+
+def earlier_rows(paths, task: str, seed: int) -> list:
+    """The rows of the sweep JSON files `paths`, refused (ValueError naming the file) when one is not a
+    sweep's or flew another task or seed."""
+    rows = []
+    for path in paths:
+        earlier = read_json(path, "weather sweep JSON")
+        if not isinstance(earlier.get("rows"), list):
+            raise ValueError(f"--reuse {path}: not a weather sweep's JSON (it has no rows)")
+        if (earlier.get("task"), earlier.get("seed")) != (task, seed):
+            raise ValueError(f"--reuse {path}: flew task {earlier.get('task')!r} with seed {earlier.get('seed')!r}, "
+                             f"not {task!r} with seed {seed}")
+        rows += earlier["rows"]
     return rows
 
 
@@ -162,6 +193,7 @@ def main(argv):
     if FLAGS.task not in mjland.TASKS:
         raise ValueError(f"Unknown task {FLAGS.task!r}; valid tasks: {', '.join(mjland.TASKS)}")
     list(conditions(FLAGS.sweeps))   # refuses unknown sweeps before any flight
+    earlier = earlier_rows(FLAGS.reuse, FLAGS.task, FLAGS.seed)
 
     def write(rows):
         atomic_write_json(dict(task=FLAGS.task, seed=FLAGS.seed, sweeps=FLAGS.sweeps, w20_kt=list(W20_KT),
@@ -173,7 +205,7 @@ def main(argv):
         plot(rows, f"{FLAGS.out}.png")
 
     rows = sweep(FLAGS.task, FLAGS.policy, FLAGS.episodes, FLAGS.policy_episodes or FLAGS.episodes, FLAGS.seed,
-                 FLAGS.sweeps, on_row=write)
+                 FLAGS.sweeps, on_row=write, earlier=earlier)
     print(markdown(rows, FLAGS.task, FLAGS.seed))
 
 

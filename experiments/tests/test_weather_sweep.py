@@ -49,6 +49,46 @@ def test_one_sweep_writes_its_table_json_and_plot(tmp_path):
     assert (tmp_path / "sweep.png").read_bytes()[:4] == b"\x89PNG"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.json", "sweep.md", "sweep.png"]
 
+    # Continued from its own JSON, the same sweep flies nothing and writes the same rows and table.
+    again = _run(tmp_path, "--policy", "autopilot", "--episodes", "1", "--seed", "100", "--sweeps", "direction",
+                 "--reuse", str(tmp_path / "sweep.json"), "--out", str(tmp_path / "again"))
+    assert again.returncode == 0, again.stderr
+    assert again.stdout.count("(reused)") == len(weather_sweep.DIRECTIONS_DEG)
+    assert json.loads((tmp_path / "again.json").read_text())["rows"] == rows
+    assert (tmp_path / "again.md").read_text() == table
+
+
+class _Flights:
+    """Stands in for evaluate_policy: records what it was asked to fly."""
+
+    def __init__(self):
+        self.flown = []
+
+    def __call__(self, task, policy, episodes, seed, weather):
+        self.flown.append((policy, episodes, weather))
+        return dict(summary=dict(success_rate=0.5, missed={}, lateral_error=0.1, sink_rate=0.2,
+                                 heading_error_deg=1.0))
+
+
+def test_reused_rows_are_not_flown_again_and_other_episodes_are(monkeypatch):
+    flights = _Flights()
+    monkeypatch.setattr(weather_sweep, "evaluate_policy", flights)
+    first = weather_sweep.sweep("land_random", ["autopilot"], 2, 2, 100, ["turbulence"])
+    assert len(flights.flown) == len(weather_sweep.W20_KT)
+
+    # The crosswind sweep shares calm air with the turbulence rows: it is taken from them, so 10 flights.
+    flights.flown.clear()
+    rows = weather_sweep.sweep("land_random", ["autopilot"], 2, 2, 100, ["turbulence", "crosswind"], earlier=first)
+    assert rows[:len(first)] == first
+    assert [weather.wind[1] for _, _, weather in flights.flown] == [v for v in weather_sweep.CROSSWIND if v]
+    calm = [r for r in rows if r["level"] == 0]
+    assert len(calm) == 2 and calm[0]["landed"] == calm[1]["landed"] == 1
+
+    # Another episode count, or another policy, is a sweep of its own: flown.
+    flights.flown.clear()
+    weather_sweep.sweep("land_random", ["autopilot", "zero"], 3, 3, 100, ["turbulence"], earlier=first)
+    assert len(flights.flown) == 2 * len(weather_sweep.W20_KT)
+
 
 def test_a_bad_sweep_or_out_directory_is_refused_before_flying(tmp_path):
     result = _run(tmp_path, "--sweeps", "gale", "--out", str(tmp_path / "sweep"))
@@ -56,3 +96,10 @@ def test_a_bad_sweep_or_out_directory_is_refused_before_flying(tmp_path):
     result = _run(tmp_path, "--out", str(tmp_path / "missing" / "sweep"))
     assert result.returncode == 2 and "does not exist" in result.stderr
     assert list(tmp_path.iterdir()) == []
+    other_seed = tmp_path / "seed1.json"
+    other_seed.write_text(json.dumps(dict(task="land_random", seed=1, rows=[])))
+    result = _run(tmp_path, "--reuse", str(other_seed), "--out", str(tmp_path / "sweep"))
+    assert result.returncode == 2 and "seed1.json: flew task 'land_random' with seed 1" in result.stderr
+    result = _run(tmp_path, "--reuse", str(tmp_path / "none.json"), "--out", str(tmp_path / "sweep"))
+    assert result.returncode == 2 and "none.json: no such weather sweep JSON file" in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seed1.json"]
