@@ -43,12 +43,12 @@ class RunSettings:
     """
     task: str = "land_case1"
     agent: str = "recipe"
-    steps: int = 80_000
+    steps: int = 160_000
     seed: int = 0
     device: str = "auto"
     threads: int = 0
     eval_every: int = 5_000
-    eval_episodes: int = 10
+    eval_episodes: int = 30
     checkpoint_every: int = 5_000
     weather: Weather = CALM
     assumed_turbulence: object = None
