@@ -130,6 +130,10 @@ def earlier_rows(paths, task: str, seed: int) -> list:
         if (earlier.get("task"), earlier.get("seed")) != (task, seed):
             raise ValueError(f"--reuse {path}: flew task {earlier.get('task')!r} with seed {earlier.get('seed')!r}, "
                              f"not {task!r} with seed {seed}")
+        for number, row in enumerate(earlier["rows"]):
+            missing = [k for k in ("policy", "sweep", "level") + OUTCOME if not isinstance(row, dict) or k not in row]
+            if missing:
+                raise ValueError(f"--reuse {path}: row {number} is not a sweep row (it lacks {', '.join(missing)})")
         rows += earlier["rows"]
     return rows
 

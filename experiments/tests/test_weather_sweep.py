@@ -102,4 +102,8 @@ def test_a_bad_sweep_or_out_directory_is_refused_before_flying(tmp_path):
     assert result.returncode == 2 and "seed1.json: flew task 'land_random' with seed 1" in result.stderr
     result = _run(tmp_path, "--reuse", str(tmp_path / "none.json"), "--out", str(tmp_path / "sweep"))
     assert result.returncode == 2 and "none.json: no such weather sweep JSON file" in result.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["seed1.json"]
+    broken = tmp_path / "broken.json"
+    broken.write_text(json.dumps(dict(task="land_random", seed=100, rows=[dict(policy="autopilot", level=0)])))
+    result = _run(tmp_path, "--reuse", str(broken), "--out", str(tmp_path / "sweep"))
+    assert result.returncode == 2 and "broken.json: row 0 is not a sweep row (it lacks sweep, episodes" in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.json", "seed1.json"]
