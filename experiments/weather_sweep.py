@@ -99,8 +99,9 @@ def sweep(task: str, policies, episodes: int, policy_episodes: int, seed: int, s
         outcomes = {}   # Weather -> OUTCOME fields: a condition two sweeps share is flown once
         for kind, level, weather in conditions(sweeps):
             reused = earlier.get((policy, kind, level, n))
-            if reused is not None:
-                outcome = outcomes.setdefault(weather, {k: reused[k] for k in OUTCOME})
+            if reused is not None:   # its outcome also stands for the conditions that share its weather
+                outcome = {k: reused[k] for k in OUTCOME}
+                outcomes.setdefault(weather, outcome)
             else:
                 if weather not in outcomes:
                     summary = evaluate_policy(task, policy, n, seed, weather)["summary"]
