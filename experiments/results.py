@@ -30,7 +30,7 @@ from mjland import cli
 from mjland import evaluate as evaluation
 from mjland.agent.config import from_saved, preset
 from mjland.files import atomic_write, atomic_write_json, read_json
-from mjland.training.settings import RunSettings
+from mjland.training.settings import RunSettings, settings_from_record
 from mjland.weather import Weather
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -112,7 +112,7 @@ def train_commands(flags_json: dict, run_name: str) -> list:
     for key in ("perturb", "resume_files"):
         if settings[key] != getattr(defaults, key):
             parts.append(f"--{'' if settings[key] else 'no'}{key}")
-    weather = Weather(**dict(settings["weather"], wind=tuple(settings["weather"]["wind"])))
+    weather = settings_from_record(settings).weather
     if weather.wind != (0.0, 0.0, 0.0):
         parts.append(f"--wind {','.join(f'{v:g}' for v in weather.wind)}")
     if weather.turbulence is not None:

@@ -14,7 +14,7 @@ from absl import app, flags
 
 from mjland.files import DiskFullError
 from mjland.sim import turbulence
-from mjland.weather import Weather
+from mjland.weather import CALM, Weather, parse_turbulence
 
 INPUT_ERRORS = (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError,
                 DiskFullError)
@@ -38,11 +38,28 @@ def define_weather_flags(fraction: bool = False, flag_values=flags.FLAGS) -> Non
                            "episode; the others are calm.", **define)
 
 
-def weather_from_flags(values=flags.FLAGS) -> Weather:
-    """The `Weather` of the flags `define_weather_flags` defined."""
-    fraction = values["turbulence_fraction"].value if "turbulence_fraction" in values else 1.0
-    weather = Weather.from_text(values.wind, values.turbulence, values.turbulence_axes, fraction, values.w20_draw)
-    return dataclasses.replace(weather, wind_draw=values.wind_draw)
+# Each `Weather` field and the flag that sets it.
+WEATHER_FLAGS = dict(wind="wind", turbulence="turbulence", axes="turbulence_axes", fraction="turbulence_fraction",
+                     wind_draw="wind_draw", w20_draw="w20_draw")
+
+
+def weather_from_flags(values=flags.FLAGS, base: Weather = CALM) -> Weather:
+    """The `Weather` of the flags `define_weather_flags` defined: a field whose flag is left at its
+    default keeps `base`'s (calm air, or the weather a resumed run recorded).
+
+    Args:
+      values: the parsed flags.
+      base: the weather the given flags change.
+    """
+    given = {field: values[name].value for field, name in WEATHER_FLAGS.items()
+             if name in values and not values[name].using_default_value}
+    if "wind" in given:
+        given["wind"] = Weather.from_text(wind=given["wind"]).wind
+    if "w20_draw" in given:
+        given["w20_draw"] = Weather.from_text(w20_draw=given["w20_draw"]).w20_draw
+    if "turbulence" in given:
+        given["turbulence"] = parse_turbulence(given["turbulence"])
+    return dataclasses.replace(base, **given)
 
 
 def guarded(main):

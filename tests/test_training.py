@@ -15,6 +15,7 @@ import torch
 from absl import flags
 
 import mjland
+from mjland import cli
 from mjland.agent import checkpoint as ckpt
 from mjland.agent.config import preset
 from mjland.agent.ddpg import DDPG
@@ -308,6 +309,43 @@ def test_resume_records_the_steps_of_each_leg(short_run, tmp_path):
     assert saved["resumes"] == [dict(steps=60, wall_budget_s=None, mjland_commit=rundir.source_commit())]
     assert saved["versions"]["mjland_commit"] == rundir.source_commit()
 
+
+def _parsed(*argv) -> flags.FlagValues:
+    values = flags.FlagValues()
+    command.define_flags(values)
+    values(["train.py", *argv])
+    return values
+
+
+@pytest.mark.xdist_group("short_run")
+def test_resume_takes_the_flags_it_is_not_given_from_the_run(short_run, tmp_path):
+    """`--resume --logdir X` continues X as it was started (here another preset, task settings and agent
+    options than the defaults); a flag given in its place is checked like any other."""
+    logdir = tmp_path / "run"
+    shutil.copytree(short_run[1], logdir)   # `_settings(steps=30, wall_budget_s=600.0)`, `_config()`
+    settings, config = command.resumed_run(_parsed("--resume", "--logdir", str(logdir), "--steps", "60"), str(logdir))
+    assert settings == _settings(steps=60, wall_budget_s=600.0, threads=torch.get_num_threads())
+    assert config == _config()
+    _train(settings, config, logdir, resume=True)
+    assert json.load(open(logdir / "flags.json"))["settings"]["steps"] == 60
+    settings, config = command.resumed_run(_parsed("--resume", "--logdir", str(logdir), "--eval_episodes", "2",
+                                                   "--tau", "0.5"), str(logdir))
+    with pytest.raises(ValueError, match=r"agent.tau: saved 0.005, now 0.5, eval_episodes: saved 1, now 2"):
+        _train(settings, config, logdir, resume=True)
+    with pytest.raises(ValueError, match="holds no run"):
+        command.resumed_run(_parsed("--resume"), str(tmp_path / "nothing"))
+
+
+def test_weather_flags_change_only_their_own_fields_of_a_recorded_weather():
+    recorded = mjland.Weather(wind=(1.0, 0.0, 0.0), wind_draw=3.0, w20_draw=(0.0, 7.7))
+    assert cli.weather_from_flags(_parsed(), recorded) == recorded
+    assert cli.weather_from_flags(_parsed("--wind_draw", "1"), recorded) == dataclasses.replace(recorded, wind_draw=1.0)
+    assert cli.weather_from_flags(_parsed("--wind", "0,2,0", "--w20_draw", "1,2"), recorded) == dataclasses.replace(
+        recorded, wind=(0.0, 2.0, 0.0), w20_draw=(1.0, 2.0))
+    assert cli.weather_from_flags(_parsed("--turbulence", "light", "--turbulence_fraction", "0.5")) == mjland.Weather(
+        turbulence="light", fraction=0.5)
+    with pytest.raises(ValueError, match="not both"):
+        cli.weather_from_flags(_parsed("--turbulence", "light"), recorded)
 
 def test_source_commit_names_the_checkout_and_its_changes(tmp_path):
     import subprocess

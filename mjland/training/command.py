@@ -12,8 +12,9 @@ from absl import flags
 
 import mjland
 from mjland import cli
-from mjland.agent.config import DEFAULT_PRESET, PRESETS, CHOICES, Config, preset
-from mjland.training.settings import RunSettings
+from mjland.agent.config import DEFAULT_PRESET, PRESETS, CHOICES, Config, from_saved, preset
+from mjland.training import rundir
+from mjland.training.settings import RunSettings, settings_from_record
 from mjland.weather import parse_turbulence
 
 DIVERGED_STATUS = 1
@@ -89,23 +90,47 @@ def agent_overrides(values=flags.FLAGS) -> dict:
     return overrides
 
 
-def settings_from_flags(values=flags.FLAGS) -> RunSettings:
-    return RunSettings(task=values.task, agent=values.agent, steps=values.steps, seed=values.seed,
-                       device=values.device, threads=values.threads, eval_every=values.eval_every,
-                       eval_episodes=values.eval_episodes, checkpoint_every=values.checkpoint_every,
-                       weather=cli.weather_from_flags(values),
-                       assumed_turbulence=parse_turbulence(values.assumed_turbulence),
-                       wall_budget_s=values.wall_budget_s, perturb=values.perturb, init_policy=values.init_policy,
-                       resume_files=values.resume_files, num_envs=values.num_envs, look=values.look)
+def settings_from_flags(values=flags.FLAGS, base: RunSettings = None) -> RunSettings:
+    """The run settings of the flags: a setting whose flag is left at its default keeps `base`'s (the
+    defaults, or what a resumed run recorded).
+
+    Args:
+      values: the parsed flags.
+      base: the settings the given flags change (default `RunSettings()`).
+    """
+    base = base or RunSettings()
+    parsed = dict(task=values.task, agent=values.agent, steps=values.steps, seed=values.seed, device=values.device,
+                  threads=values.threads, eval_every=values.eval_every, eval_episodes=values.eval_episodes,
+                  checkpoint_every=values.checkpoint_every,
+                  assumed_turbulence=parse_turbulence(values.assumed_turbulence),
+                  wall_budget_s=values.wall_budget_s, perturb=values.perturb, init_policy=values.init_policy,
+                  resume_files=values.resume_files, num_envs=values.num_envs, look=values.look)
+    given = {name: value for name, value in parsed.items() if not values[name].using_default_value}
+    return dataclasses.replace(base, weather=cli.weather_from_flags(values, base.weather), **given)
+
+
+def resumed_run(values, logdir: str) -> tuple:
+    """(settings, agent config) of `--resume`: the run's recorded ones, with the flags given now in place
+    of theirs (`trainer.check_resume` then refuses a change that a resume may not make)."""
+    run = rundir.RunDirectory(logdir)
+    record = run.read_flags()   # refuses a directory without a resumable run, naming it
+    try:
+        settings = settings_from_flags(values, settings_from_record(record["settings"]))
+        config = dataclasses.replace(from_saved(record["config"]), **agent_overrides(values))
+    except ValueError as error:
+        raise ValueError(f"{run.file(rundir.FLAGS)}: {error}") from None
+    return settings, config
 
 
 def main(argv):
     if len(argv) > 1:
         raise ValueError(f"unexpected arguments: {argv[1:]}")
     values = flags.FLAGS
-    settings = settings_from_flags(values)
-    config = preset(values.agent, **agent_overrides(values))
-    logdir = values.logdir or os.path.join("runs", f"{settings.task}-{settings.agent}-seed{settings.seed}")
+    logdir = values.logdir or os.path.join("runs", f"{values.task}-{values.agent}-seed{values.seed}")
+    if values.resume:
+        settings, config = resumed_run(values, logdir)
+    else:
+        settings, config = settings_from_flags(values), preset(values.agent, **agent_overrides(values))
     if settings.init_policy and not values.resume and not os.path.isfile(settings.init_policy):
         raise FileNotFoundError(f"--init_policy {settings.init_policy}: no such file")   # before torch loads
     from mjland.training.trainer import TrainingDiverged, result_summary, train   # torch: after the flags

@@ -87,6 +87,23 @@ class RunSettings:
         return ("cuda" if cuda_available() else "cpu") if self.device == "auto" else self.device
 
 
+def settings_from_record(record: dict) -> RunSettings:
+    """The `RunSettings` a run's flags.json holds under "settings" (a setting added to mjland since the
+    run was written takes its default), or ValueError naming what this mjland does not know."""
+    if not isinstance(record, dict):
+        raise ValueError(f"recorded settings must be an object, got {type(record).__name__}")
+    unknown = sorted(set(record) - {field.name for field in dataclasses.fields(RunSettings)})
+    if unknown:
+        raise ValueError(f"recorded settings unknown to this mjland: {', '.join(unknown)}")
+    values = dict(record)
+    if "weather" in values:
+        try:
+            values["weather"] = Weather(**values["weather"])
+        except TypeError as error:
+            raise ValueError(f"recorded weather {values['weather']!r} does not fit mjland.Weather: {error}") from None
+    return RunSettings(**values)
+
+
 def check_training_look(look) -> None:
     """Refuses a look that is not a name training may fly: a held-out look, or one `looks` cannot read."""
     if not isinstance(look, str):
