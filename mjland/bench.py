@@ -31,8 +31,8 @@ and the renderer; the paper pipeline's ratio is the price of rendering 640x480.
 Absolute numbers depend on the CPU and the GL backend (printed); compare ratios within one run.
 
 `train` measures, per device (auto: cpu, and cuda when torch sees a GPU), the agent presets
-`paper` and `fast` of `mjland.agent.config`, interleaved in the same way (every preset x batch
-size and both collection loops once per round):
+`paper` and `fast` of `mjland.agent.config` (or those `--presets` names), interleaved in the same way
+(every preset x batch size and each collection loop once per round):
 
   updates/s               `DDPG.update` on batches sampled as `Trainer._update` samples them, the
                           sampling included in the time: `paper` draws the whole batch from the
@@ -44,6 +44,10 @@ size and both collection loops once per round):
   collect env steps/s     the training loop's collection step: `agent.act(image, explore=True)`,
                           `env.step`, `replay.add` on land_case1 with state=True; an episode that
                           ends is reset (OU noise reset, `add_first`) and the reset counts in the time.
+
+A preset whose actor reads a history (`sensors`: 4 images and sensor readings, 3 control steps apart)
+samples its stacks from the same replays, which then also hold the sensor readings, and acts on the
+stack `History` keeps.
 
 `--camera_options` adds `fast` with each camera option of the agent on (`augment_tone` 0.5: a tone
 curve drawn per sample on the actor's images; `normalise_image`: each image standardised before the
@@ -395,7 +399,7 @@ def add_env_arguments(parser: argparse.ArgumentParser) -> None:
 
 # -- train: updates/s and collection env steps/s of the agent presets --------------------------
 
-TRAIN_PRESETS = ("paper", "fast")
+TRAIN_PRESETS = ("paper", "fast")      # the default rows; --presets names others (`sensors`: 4-frame stacks)
 CAMERA_OPTIONS = {"fast+augment_tone": dict(augment_tone=0.5), "fast+normalise_image": dict(normalise_image=True)}
 REPLAY_FILL = 3000          # transitions in the main replay (frames rendered under random actions)
 DEMO_FILL = 1000            # transitions in the demonstration replay (fast only)
@@ -404,19 +408,26 @@ GOAL_BATCH, GOAL_UPDATES_PER_S, GOAL_RATIO = 64, 20.0, 5.0
 
 def fill_replays(replay, demos, seed: int = 0) -> None:
     """Fills `replay` with REPLAY_FILL and then `demos` with DEMO_FILL transitions of land_case1
-    (state=True) flown with uniform random actions, episodes reset when they end."""
-    env = mjland.load(TASK, state=True, seed=seed)
+    (state=True) flown with uniform random actions, episodes reset when they end; with the sensor
+    readings and the autopilot's labels (DAgger's) when the replays keep them."""
+    from mjland.autopilot import Autopilot
+    env = mjland.load(TASK, state=True, sensors=bool(replay.sensor_dim), seed=seed)
+    pilot = Autopilot(env) if replay.label_dim else None
     spec, rng = env.action_spec(), np.random.default_rng(seed)
     for buffer, count in ((replay, REPLAY_FILL), (demos, DEMO_FILL)):
         added, timestep = 0, None
         while added < count:
             if timestep is None or timestep.last():
                 timestep = env.reset()
-                buffer.add_first(timestep.observation["image"], timestep.observation["state"])
+                if pilot is not None:
+                    pilot(timestep)   # its episode starts
+                observation = timestep.observation
+                buffer.add_first(observation["image"], observation["state"], observation.get("sensors"))
             action = rng.uniform(spec.minimum, spec.maximum).astype(np.float32)
             timestep = env.step(action)
-            buffer.add(action, timestep.reward, timestep.discount, timestep.observation["image"],
-                       timestep.observation["state"])
+            observation = timestep.observation
+            buffer.add(action, timestep.reward, timestep.discount, observation["image"], observation["state"],
+                       label=None if pilot is None else pilot(timestep), next_sensors=observation.get("sensors"))
             added += 1
     env.close()
 
@@ -425,33 +436,43 @@ def make_update(agent, config, batch_size: int, replay, demos, rng):
     """One `agent.update` on a batch sampled like `Trainer._update` (sampling included)."""
     demo_batch = batch_size // 4 if config.demo_episodes else 0
 
+    history = (config.n_step, config.gamma, config.frame_stack, config.history_stride)
+
     def step():
-        batch = replay.sample(batch_size - demo_batch, rng, config.n_step, config.gamma)
-        demo = demos.sample(demo_batch, rng, config.n_step, config.gamma) if demo_batch else None
+        batch = replay.sample(batch_size - demo_batch, rng, *history)
+        demo = demos.sample(demo_batch, rng, *history) if demo_batch else None
         agent.update(batch, demo)
         return False
     return step
 
 
 def make_collect(agent, seed: int):
-    """One collection step of the training loop: act with exploration, env.step, replay.add;
-    an episode that ends is reset (noise reset, add_first) inside the step that ended it."""
+    """One collection step of the training loop: act with exploration on the actor's history (`History`),
+    env.step, replay.add; an episode that ends is reset (noise reset, add_first) inside the step that
+    ended it."""
     from mjland.agent.buffer import ImageReplay
+    from mjland.agent.history import History
+    from mjland.sim.sensors import SENSOR_SIZE
     from mjland.tasks import STATE_SIZE
-    env = mjland.load(TASK, state=True, seed=seed)
-    ring = ImageReplay(10_000, state_dim=STATE_SIZE)
+    sensors = agent.config.actor_sensors
+    env = mjland.load(TASK, state=True, sensors=sensors, seed=seed)
+    ring = ImageReplay(10_000, state_dim=STATE_SIZE, sensor_dim=SENSOR_SIZE if sensors else 0)
+    history = History.of(agent.config)
     current = [None]
 
     def reset():
         current[0] = env.reset()
         agent.noise.reset()
-        ring.add_first(current[0].observation["image"], current[0].observation["state"])
+        observation = current[0].observation
+        ring.add_first(observation["image"], observation["state"], observation.get("sensors"))
 
     def step():
-        action = agent.act(current[0].observation["image"], explore=True)
+        images, readings = history(current[0])
+        action = agent.act(images, explore=True, sensors=readings)
         timestep = current[0] = env.step(action)
-        ring.add(action, timestep.reward, timestep.discount, timestep.observation["image"],
-                 timestep.observation["state"])
+        observation = timestep.observation
+        ring.add(action, timestep.reward, timestep.discount, observation["image"], observation["state"],
+                 next_sensors=observation.get("sensors"))
         if timestep.last():
             reset()
             return True
@@ -474,21 +495,26 @@ def train_devices(spec: str) -> list:
 
 
 def run_train(args) -> int:
-    """The `train` subcommand: updates/s and collection env steps/s of both presets, derived numbers."""
+    """The `train` subcommand: updates/s and collection env steps/s of each preset, derived numbers."""
     import torch
     from mjland.agent.config import preset
     from mjland.agent.ddpg import DDPG
     from mjland.agent.buffer import ImageReplay
+    from mjland.sim.sensors import SENSOR_SIZE
     from mjland.tasks import STATE_SIZE
 
     command = command_line()
     try:
         devices = train_devices(args.devices)
         batch_sizes = [int(b) for b in args.batch_sizes.split(",") if b.strip()]
+        configs = {name: preset(name) for name in dict.fromkeys(n.strip() for n in args.presets.split(",") if n.strip())}
+        if not configs:
+            raise ValueError("--presets names no preset")
+        if args.camera_options and "fast" not in configs:
+            raise ValueError("--camera_options compares with fast: add it to --presets")
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    configs = {name: preset(name) for name in TRAIN_PRESETS}
     if args.camera_options:
         configs.update({name: dataclasses.replace(configs["fast"], **options)
                         for name, options in CAMERA_OPTIONS.items()})
@@ -502,16 +528,18 @@ def run_train(args) -> int:
           f"{args.seconds} s (~{n_configs * args.rounds * args.seconds:.0f} s) after filling the replays ...")
     print(f"torch {torch.__version__}, torch.get_num_threads() = {threads} (default, not set)", flush=True)
 
+    probe = mjland.load(TASK, state=True)
+    action_spec = probe.action_spec()
+    probe.close()
     capacity = max(c.replay_capacity for c in configs.values())
-    replay = ImageReplay(capacity, state_dim=STATE_SIZE)
-    demos = ImageReplay(max(1, configs["fast"].demo_episodes * 600), state_dim=STATE_SIZE)
+    keep = dict(state_dim=STATE_SIZE, sensor_dim=SENSOR_SIZE if any(c.actor_sensors for c in configs.values()) else 0,
+                label_dim=len(action_spec.minimum) if any(c.expert_labels for c in configs.values()) else 0)
+    replay = ImageReplay(capacity, **keep)
+    demos = ImageReplay(max(2 * DEMO_FILL, max(c.demo_episodes for c in configs.values()) * 600), **keep)
     fill_start = time.perf_counter()
     fill_replays(replay, demos)
     fill_s = time.perf_counter() - fill_start
 
-    probe = mjland.load(TASK, state=True)
-    action_spec = probe.action_spec()
-    probe.close()
     rng = np.random.default_rng(0)
     runners, closers, keys = {}, [], {}
     for device in devices:
@@ -549,19 +577,8 @@ def run_train(args) -> int:
     derived = {}
     for device in devices:
         d = derived[device] = dict(ratio={}, predicted={})
-        ratios = []
-        for batch_size in batch_sizes:
-            fast, paper = (rate(device, "update", n, batch_size)["median"] for n in ("fast", "paper"))
-            d["ratio"][batch_size] = fast / paper
-            ratios.append(f"batch {batch_size}: {fast:.1f} / {paper:.1f} = {fast / paper:.2f}x")
-        print(f"fast / paper updates/s ({device}): " + "; ".join(ratios))
-        fast, paper = (rate(device, "update", n, GOAL_BATCH)["median"] for n in ("fast", "paper"))
-        ok_rate, ok_ratio = fast >= GOAL_UPDATES_PER_S, fast >= GOAL_RATIO * paper
-        d["goal"] = dict(fast=fast, paper=paper, ratio=fast / paper, passed=ok_rate and ok_ratio)
-        print(f"goal ({device}, batch {GOAL_BATCH}): {'PASS' if ok_rate and ok_ratio else 'FAIL'}: fast {fast:.1f} "
-              f"updates/s {'>=' if ok_rate else '<'} {GOAL_UPDATES_PER_S:.0f} [{'PASS' if ok_rate else 'FAIL'}], "
-              f"fast/paper {fast / paper:.2f}x {'>=' if ok_ratio else '<'} {GOAL_RATIO:.0f}x "
-              f"[{'PASS' if ok_ratio else 'FAIL'}]")
+        if {"fast", "paper"} <= set(configs):
+            print_goal(d, device, batch_sizes, rate)
         if args.camera_options:
             d["camera_options"] = {}
             for name in CAMERA_OPTIONS:
@@ -584,8 +601,8 @@ def run_train(args) -> int:
     print(f"replay: {per} B per transition (state_dim {STATE_SIZE}) = {per * 100_000 / 1e6:.1f} MB "
           f"({per * 100_000 / 2 ** 30:.2f} GiB) per 100k transitions")
     print(f"data: replay {len(replay)} + demo replay {len(demos)} transitions rendered from {TASK} (state=True) "
-          f"under uniform random actions ({fill_s:.1f} s); fast samples batch - batch//4 from the replay and "
-          f"batch//4 from the demo replay; sampling is inside the timed update; collection = act(explore=True) "
+          f"under uniform random actions ({fill_s:.1f} s); a preset with demonstrations samples batch - batch//4 "
+          f"from the replay and batch//4 from the demo replay; sampling is inside the timed update; collection = act(explore=True) "
           f"+ env.step + replay.add, resets counted; measured {measure_s:.0f} s")
     print_machine(info, command)
     if args.json:
@@ -596,7 +613,26 @@ def run_train(args) -> int:
     return 0
 
 
+def print_goal(derived: dict, device: str, batch_sizes, rate) -> None:
+    """The fast / paper ratios of updates/s and the speed goal into `derived` and printed."""
+    ratios = []
+    for batch_size in batch_sizes:
+        fast, paper = (rate(device, "update", n, batch_size)["median"] for n in ("fast", "paper"))
+        derived["ratio"][batch_size] = fast / paper
+        ratios.append(f"batch {batch_size}: {fast:.1f} / {paper:.1f} = {fast / paper:.2f}x")
+    print(f"fast / paper updates/s ({device}): " + "; ".join(ratios))
+    fast, paper = (rate(device, "update", n, GOAL_BATCH)["median"] for n in ("fast", "paper"))
+    ok_rate, ok_ratio = fast >= GOAL_UPDATES_PER_S, fast >= GOAL_RATIO * paper
+    derived["goal"] = dict(fast=fast, paper=paper, ratio=fast / paper, passed=ok_rate and ok_ratio)
+    print(f"goal ({device}, batch {GOAL_BATCH}): {'PASS' if ok_rate and ok_ratio else 'FAIL'}: fast {fast:.1f} "
+          f"updates/s {'>=' if ok_rate else '<'} {GOAL_UPDATES_PER_S:.0f} [{'PASS' if ok_rate else 'FAIL'}], "
+          f"fast/paper {fast / paper:.2f}x {'>=' if ok_ratio else '<'} {GOAL_RATIO:.0f}x "
+          f"[{'PASS' if ok_ratio else 'FAIL'}]")
+
+
 def add_train_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--presets", default=",".join(TRAIN_PRESETS),
+                        help="comma-separated agent presets (the fast/paper ratio and goal need both)")
     parser.add_argument("--batch_sizes", default="32,64,128", help="comma-separated batch sizes (64 is always added)")
     parser.add_argument("--seconds", type=float, default=2.0, help="seconds per configuration per round")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds")

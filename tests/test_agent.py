@@ -260,7 +260,7 @@ def test_a_normalising_encoder_reads_a_gain_or_contrast_change_as_the_same_image
 
 
 @pytest.mark.parametrize("size", [1, 2, 3, 5])
-@pytest.mark.parametrize("frames", [1, 4])
+@pytest.mark.parametrize("frames", [1, 2, 3, 4, 8])
 def test_the_scaled_image_is_avg_pool2d_to_the_bit_and_in_its_memory_format(size, frames):
     """The encoder's input is F.avg_pool2d's of the scaled image exactly, with its strides (a convolution
     may compute otherwise on another layout), so policies trained with it fly the same; a remainder row

@@ -48,14 +48,18 @@ class ConvEncoder(nn.Module):
         return self.net(x).flatten(1)
 
 
+# Integer words as wide as a pixel's stacked frames divide: the bytes a gather moves as one element.
+PIXEL_WORDS = ((4, torch.int32), (2, torch.int16), (1, torch.uint8))
+
+
 def scaled_image(image: torch.Tensor, downsample: int) -> torch.Tensor:
     """(B, H, W, k) uint8 -> (B, k, H / d, W / d) float in [0, 1], each pixel the average of a d x d window.
 
     The floats and the memory format of `F.avg_pool2d(image.permute(0, 3, 1, 2).float() / 255, d)`, to
     the bit (tested), so policies trained with that fly the same; it took a fifth to a third of a `fast`
     update on a CPU. Here each window position is moved to a whole plane while the pixels are still
-    bytes, and the planes are added in avg_pool2d's row-major order: contiguous additions, several times
-    faster than avg_pool2d on the permuted view of one frame, a little faster on a stack of four.
+    bytes (a pixel's k frames moved as one integer word), and the planes are added in avg_pool2d's
+    row-major order: contiguous additions, several times faster than avg_pool2d on the permuted view.
 
     Args:
       image: a uint8 batch of k stacked greyscale frames.
@@ -66,9 +70,11 @@ def scaled_image(image: torch.Tensor, downsample: int) -> torch.Tensor:
     d = downsample
     batch, height, width, frames = image.shape
     height, width = height - height % d, width - width % d
-    planes = (image[:, :height, :width].reshape(batch, height // d, d, width // d, d, frames)
-              .permute(2, 4, 0, 1, 3, 5).reshape(d * d, batch, height // d, width // d, frames)
-              .float().div_(255.0))                   # the window's positions in row-major order
+    size, word = next((size, word) for size, word in PIXEL_WORDS if frames % size == 0)
+    pixels = image[:, :height, :width].contiguous().view(word)
+    planes = (pixels.reshape(batch, height // d, d, width // d, d, frames // size)
+              .permute(2, 4, 0, 1, 3, 5).reshape(d * d, batch, height // d, width // d, frames // size)
+              .view(torch.uint8).float().div_(255.0))     # the window's positions in row-major order
     total = planes[0].clone()
     for plane in planes[1:]:
         total.add_(plane)
