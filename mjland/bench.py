@@ -402,7 +402,7 @@ def add_env_arguments(parser: argparse.ArgumentParser) -> None:
 TRAIN_PRESETS = ("paper", "fast")      # the default rows; --presets names others (`sensors`: 4-frame stacks)
 CAMERA_OPTIONS = {"fast+augment_tone": dict(augment_tone=0.5), "fast+normalise_image": dict(normalise_image=True)}
 REPLAY_FILL = 3000          # transitions in the main replay (frames rendered under random actions)
-DEMO_FILL = 1000            # transitions in the demonstration replay (fast only)
+DEMO_FILL = 1000            # transitions in the demonstration replay (presets with demonstrations)
 GOAL_BATCH, GOAL_UPDATES_PER_S, GOAL_RATIO = 64, 20.0, 5.0
 
 
