@@ -435,12 +435,11 @@ def fill_replays(replay, demos, seed: int = 0) -> None:
 def make_update(agent, config, batch_size: int, replay, demos, rng):
     """One `agent.update` on a batch sampled like `Trainer._update` (sampling included)."""
     demo_batch = batch_size // 4 if config.demo_episodes else 0
-
-    history = (config.n_step, config.gamma, config.frame_stack, config.history_stride)
+    sampling = (config.n_step, config.gamma, config.frame_stack, config.history_stride)
 
     def step():
-        batch = replay.sample(batch_size - demo_batch, rng, *history)
-        demo = demos.sample(demo_batch, rng, *history) if demo_batch else None
+        batch = replay.sample(batch_size - demo_batch, rng, *sampling)
+        demo = demos.sample(demo_batch, rng, *sampling) if demo_batch else None
         agent.update(batch, demo)
         return False
     return step

@@ -347,6 +347,7 @@ def test_weather_flags_change_only_their_own_fields_of_a_recorded_weather():
     with pytest.raises(ValueError, match="not both"):
         cli.weather_from_flags(_parsed("--turbulence", "light"), recorded)
 
+
 def test_source_commit_names_the_checkout_and_its_changes(tmp_path):
     import subprocess
     assert rundir.source_commit(str(tmp_path)) is None       # not a git checkout (an installed wheel)
