@@ -565,6 +565,27 @@ def test_the_progress_line_shows_no_rate_inside_a_warm_start_phase(monkeypatch):
         "[3m40s] step 1200/10000 (12%), 50 steps/s, 25 updates/s, ETA 2m56s; last validation: none yet"]
 
 
+def test_the_rate_leaves_a_validation_out_and_the_eta_keeps_it(monkeypatch):
+    """500 env steps in 10 s of training with a 40 s validation inside the interval: the line says 50
+    steps/s (the loop's speed, not 500 in 50 s), and the ETA is the average since the loop began,
+    validation included (1000 steps in 60 s: the 8000 left take 8 minutes)."""
+    from mjland.training import progress as progress_module
+    clock = {"now": 1000.0}
+    monkeypatch.setattr(progress_module.time, "time", lambda: clock["now"])
+    out = io.StringIO()
+    report = Progress(10_000, stream=out, interactive=False)
+    report.start(1000, 0)
+    clock["now"] += 10.0
+    report.update(1500, 250, 10.0)
+    clock["now"] += 5.0
+    with report.pause():
+        clock["now"] += 40.0
+    report.validation(1500, 55.0, {"eval/success_rate": 0.5, "eval/lateral_error": 0.3, "eval/return": 10.0}, False)
+    clock["now"] += 5.0
+    report.update(2000, 500, 60.0)
+    assert out.getvalue().splitlines()[-1].startswith("[1m00s] step 2000/10000 (20%), 50 steps/s, 25 updates/s, ETA 8m00s")
+
+
 def test_a_resumed_run_shows_its_best_validation_until_its_next_one(monkeypatch):
     """The checkpoint keeps the best validation's selection score; the progress line of the resumed run
     shows it in a validation line's words, then each new validation as usual."""

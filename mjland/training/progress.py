@@ -1,11 +1,13 @@
 """What a training run tells the person running it, on stderr.
 
-Interactive (a terminal): a tqdm bar with elapsed time, ETA from the current rate, env steps/s and
-updates/s of the last interval and the last validation. Redirected to a file: the same numbers as a
-plain line every `LOG_EVERY_S` seconds, no carriage-return redraws. In both, a line when each
+Interactive (a terminal): a tqdm bar with elapsed time, ETA, env steps/s and updates/s of the last
+interval and the last validation. Redirected to a file: the same numbers as a plain line every
+`LOG_EVERY_S` seconds, no carriage-return redraws, the ETA from the loop's average rate since it began
+(its validations included, as the remaining steps will have theirs). In both, a line when each
 warm-start phase begins and ends, one line per validation and, at the end, the run's result file.
 Inside a phase (a DAgger round flies env steps between its cloning updates) no rate or ETA is shown:
-they would be the phase's, not the training loop's; the rates start afresh when the phase ends.
+they would be the phase's, not the training loop's; the rates start afresh when the phase ends. The
+rates leave a validation's time out: they are the training loop's speed.
 """
 
 import sys
@@ -48,6 +50,7 @@ class Progress:
         self.total = total_steps
         self._bar = None
         self._last = None          # (time, step, updates) of the last rate sample
+        self._began = None         # (time, step) where the loop's average rate starts
         self._rates = (0.0, 0.0)   # env steps/s, updates/s over the last interval
         self._last_line = 0.0
         self._validation = "none yet"
@@ -67,7 +70,7 @@ class Progress:
 
     def start(self, step: int, updates: int) -> None:
         """The training loop starts (or resumes) at env step `step`."""
-        self._last = (time.time(), step, updates)
+        self._last, self._began = (time.time(), step, updates), (time.time(), step)
         self._last_line = time.time()
         if self.interactive:
             self._bar = tqdm(total=self.total, initial=step, unit="step", file=self.stream, dynamic_ncols=True,
@@ -77,7 +80,7 @@ class Progress:
         """After a training episode."""
         now = time.time()
         if self._phases or self._last is None:   # a warm-start phase: its rate would predict nothing
-            self._last, self._rates = (now, step, updates), (0.0, 0.0)
+            self._last, self._rates, self._began = (now, step, updates), (0.0, 0.0), (now, step)
             if self._bar is not None:
                 self._bar.update(min(step, self.total) - self._bar.n)
                 self._bar.set_postfix_str("warm start", refresh=False)
@@ -94,7 +97,8 @@ class Progress:
                                       f"last validation: {self._validation}", refresh=False)
         elif now - self._last_line >= LOG_EVERY_S:
             self._last_line = now
-            eta = (self.total - step) / steps_per_s if steps_per_s > 0 else float("inf")
+            began, began_step = self._began
+            eta = (self.total - step) * (now - began) / (step - began_step) if step > began_step else float("inf")
             self.say(f"[{duration(wall)}] step {step}/{self.total} ({step / self.total:.0%}), "
                      f"{steps_per_s:.0f} steps/s, {updates_per_s:.0f} updates/s, "
                      f"ETA {duration(eta) if eta != float('inf') else '?'}; last validation: {self._validation}")
@@ -102,6 +106,10 @@ class Progress:
     def resumed(self, best: str) -> None:
         """The run resumes with validations behind it: until its next one, the line shows the best."""
         self._validation = f"{best} (the best before the resume)"
+
+    def pause(self):
+        """A context (a validation) whose time the rates leave out; the ETA's average keeps it."""
+        return _Pause(self)
 
     def validation(self, step: int, wall: float, scalars: dict, best: bool) -> None:
         self._validation = validation_text(scalars)
@@ -112,6 +120,21 @@ class Progress:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+
+
+class _Pause:
+    def __init__(self, progress: Progress):
+        self.progress = progress
+
+    def __enter__(self):
+        self.started = time.time()
+        return self
+
+    def __exit__(self, kind, value, traceback):
+        if self.progress._last is not None:     # the interval resumes as if the pause had not been
+            then, step, updates = self.progress._last
+            self.progress._last = (then + time.time() - self.started, step, updates)
+        return False
 
 
 class _Phase:

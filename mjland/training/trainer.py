@@ -415,7 +415,8 @@ class Trainer:
             self.owed_updates -= 1
 
     def _validate(self, logger, wall: float) -> None:
-        scalars = validate(self.validation_env, self.agent, self.settings.eval_episodes)
+        with self.progress.pause():
+            scalars = validate(self.validation_env, self.agent, self.settings.eval_episodes)
         logger.log(self.step, self.agent.updates, wall, scalars)
         score = selection_score(scalars)
         best = self.best_validation is None or score > self.best_validation
