@@ -20,12 +20,16 @@ valgrind's callgrind (one thread: LP_NUM_THREADS=0 renders in it; no shader cach
 `--steps` is the instructions of a step without the start-up (imports, model, GL context, JIT). A count
 is the same whatever else the machine runs; it weighs an instruction the same wherever it waits on
 memory, so it complements the timings rather than replacing them. Each child runs about 50 times
-slower than natively (minutes each).
+slower than natively (minutes each). With `--callgrind_dir` the children's files stay there and the
+per-step count is also split by shared object (`callgrind_annotate`'s functions summed), which tells
+the renderer's rasteriser from its shader compiler (libLLVM) and from numpy's camera response.
 """
 
 import argparse
+import collections
 import json
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -85,7 +89,7 @@ def counted_instructions(name: str, steps: int, keep_dir: str = None) -> int:
     """The instructions callgrind counts in a child process that runs `steps` env steps of `name`; with
     `keep_dir`, its callgrind file stays there (`callgrind_annotate FILE` shows where they go)."""
     with tempfile.TemporaryDirectory() as folder:
-        out = os.path.join(keep_dir or folder, f"callgrind.{name.replace(' ', '_')}.{steps}.out")
+        out = callgrind_file(keep_dir or folder, name, steps)
         code = f"from experiments.looks_speed import run_steps; run_steps({name!r}, {steps})"
         child = subprocess.run(["valgrind", "--tool=callgrind", "--smc-check=all-non-file",
                                 f"--callgrind-out-file={out}", sys.executable, "-c", code],
@@ -94,6 +98,32 @@ def counted_instructions(name: str, steps: int, keep_dir: str = None) -> int:
             raise RuntimeError(f"callgrind's child for {name!r} failed:\n{child.stderr[-2000:]}")
         with open(out) as f:
             return next(int(line.split()[1]) for line in f if line.startswith("summary:"))
+
+
+def callgrind_file(keep_dir: str, name: str, steps: int) -> str:
+    return os.path.join(keep_dir, f"callgrind.{name.replace(' ', '_')}.{steps}.out")
+
+
+def instructions_by_object(path: str) -> collections.Counter:
+    """{shared object: instructions} of a callgrind file, summed over `callgrind_annotate`'s functions."""
+    listing = subprocess.run(["callgrind_annotate", "--inclusive=no", "--threshold=100", path],
+                             capture_output=True, text=True, check=True).stdout
+    totals = collections.Counter()
+    for line in listing.splitlines():
+        count = re.match(r"\s*([\d,]+) \(\s*[\d.]+%\)\s+(.*)$", line)
+        if count and "PROGRAM TOTALS" not in line:
+            where = re.search(r"\[([^\]]*)\]\s*$", count.group(2))
+            totals[os.path.basename(where.group(1)) if where else "?"] += int(count.group(1).replace(",", ""))
+    return totals
+
+
+def per_step_by_object(keep_dir: str, warm_steps: int, steps: int) -> dict:
+    """{configuration: {shared object: instructions per env step}} from the kept callgrind files."""
+    per_step = {}
+    for name, _ in CONFIGS:
+        short, long = (instructions_by_object(callgrind_file(keep_dir, name, n)) for n in (warm_steps, warm_steps + steps))
+        per_step[name] = {obj: (long[obj] - short[obj]) / steps for obj in set(short) | set(long)}
+    return per_step
 
 
 def instructions_per_step(warm_steps: int, steps: int, keep_dir: str = None) -> dict:
@@ -132,6 +162,14 @@ def main(argv=None):
             with open(args.json, "w") as f:
                 json.dump(dict(clock="instructions", warm_steps=args.warm_steps, steps=args.steps,
                                instructions_per_step=per_step, ratio=ratio, machine=bench.machine()), f, indent=1)
+        if args.callgrind_dir:
+            by_object = per_step_by_object(args.callgrind_dir, args.warm_steps, args.steps)
+            default, looks = by_object["default"], by_object["random looks"]
+            added = sorted(set(default) | set(looks), key=lambda obj: default.get(obj, 0) - looks.get(obj, 0))
+            print("instructions per step by shared object (M): default, random looks, added")
+            for obj in added[:8]:
+                print(f"  {default.get(obj, 0) / 1e6:7.2f} {looks.get(obj, 0) / 1e6:7.2f} "
+                      f"{(looks.get(obj, 0) - default.get(obj, 0)) / 1e6:+7.2f}  {obj}")
         return
     ratios = paired_ratios(args.rounds, args.seconds, CLOCKS[args.clock])
     low, median, high = statistics.quantiles(ratios, n=4)
