@@ -22,7 +22,8 @@ INPUT_ERROR_STATUS = 2
 
 
 def define_weather_flags(fraction: bool = False, flag_values=flags.FLAGS) -> None:
-    """Defines --wind, --turbulence, --turbulence_axes (and with `fraction`, --turbulence_fraction)."""
+    """Defines --wind, --turbulence, --turbulence_axes, --wind_draw, --w20_draw (and with `fraction`,
+    --turbulence_fraction)."""
     define = dict(flag_values=flag_values)
     flags.DEFINE_string("wind", None, "Steady wind x,y,z in m/s (world frame, the velocity of the air): "
                         "0,2,0 is a 2 m/s crosswind from the right.", **define)

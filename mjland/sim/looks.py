@@ -478,8 +478,11 @@ class Looks:
     def render(self) -> np.ndarray:
         """The episode's observation, (128, 128, 1) uint8."""
         if not self._cameras:
-            for fog in self._fogs:      # all at once: a context costs ~0.25 s, not to be paid mid-training
-                self._cameras[fog] = OnboardCamera(self._physics, self._pipeline, FOGS[fog])
+            # All at once, each with a first frame: a context costs ~0.25 s and its first frame ~50 ms of
+            # llvmpipe compiling its shaders (later looks compile nothing), neither to be paid mid-training.
+            for fog in self._fogs:
+                camera = self._cameras[fog] = OnboardCamera(self._physics, self._pipeline, FOGS[fog])
+                camera.render()
                 self._sky_uploaded[fog] = self._scene.sky_version
         camera = self._cameras[self.look.fog]
         if self._sky_uploaded[self.look.fog] != self._scene.sky_version:
