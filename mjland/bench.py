@@ -237,7 +237,8 @@ def make_env_no_observation(state: dict):
     return step, lambda: None
 
 
-def _make_image_env(**options):
+def make_image_env(**options):
+    """A `step()` of `mjland.load('land_case1', **options)` at the trim action (resets counted), and its `close`."""
     env = mjland.load(TASK, **options)
     action = trim_action()
     env.reset()
@@ -252,17 +253,17 @@ def _make_image_env(**options):
 
 def make_env_direct(state: dict):
     """Full `env.step` of `mjland.load('land_case1')` (128x128 rendered directly)."""
-    return _make_image_env()
+    return make_image_env()
 
 
 def make_env_random_looks(state: dict):
     """Full `env.step` with `look='random'`: a new `mjland.sim.looks.TRAINING` look every episode."""
-    return _make_image_env(look="random")
+    return make_image_env(look="random")
 
 
 def make_env_paper(state: dict):
     """Full `env.step` with `image_pipeline='paper'` (640x480 -> grey -> 128x128)."""
-    return _make_image_env(image_pipeline="paper")
+    return make_image_env(image_pipeline="paper")
 
 
 CONFIGS = (
