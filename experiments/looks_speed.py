@@ -46,8 +46,9 @@ PLAIN = "none"      # the env without looks (mjland.load's look=None)
 
 
 def make_env(look: str):
-    """`mjland.bench.make_image_env` with `look` (PLAIN: without looks)."""
-    return bench.make_image_env() if look == PLAIN else bench.make_image_env(look=look)
+    """`mjland.bench.make_image_env` with `look` (PLAIN: without looks), seeded: every child of a count
+    draws the same looks."""
+    return bench.make_image_env(seed=0) if look == PLAIN else bench.make_image_env(look=look, seed=0)
 
 
 CLOCKS = dict(wall=time.perf_counter, thread=time.thread_time)
