@@ -110,6 +110,24 @@ def test_each_episode_draws_a_new_look_and_resumes_exactly():
     assert env.task.look == second
 
 
+def test_one_renderer_a_fog_each_drawing_its_first_frame_at_the_first_observation(monkeypatch):
+    """A renderer's first frame is where llvmpipe compiles its shaders: all are paid at once, none in a
+    later episode that first draws that fog. "none" is listed twice in the draws, made once."""
+    made, drawn = [], []
+    init, render = looks.OnboardCamera.__init__, looks.OnboardCamera.render
+    monkeypatch.setattr(looks.OnboardCamera, "__init__",
+                        lambda camera, *args, **kwargs: made.append(camera) or init(camera, *args, **kwargs))
+    monkeypatch.setattr(looks.OnboardCamera, "render", lambda camera: drawn.append(camera) or render(camera))
+    env = mjland.load("land_case1", look="random", seed=0)
+    env.reset()
+    assert len(made) == len(set(looks.TRAINING.fog)) == 3
+    assert set(drawn[:3]) == set(made) and len(drawn) == 4      # a frame each, then the observation
+    for _ in range(3):
+        env.reset()
+    assert len(made) == 3 and len(drawn) == 7
+    env.close()
+
+
 # -- the camera response --------------------------------------------------------------------------
 
 def test_identity_camera_settings_change_nothing():

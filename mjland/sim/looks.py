@@ -461,7 +461,8 @@ class Looks:
         """
         self.source = source
         self._pipeline = pipeline
-        self._fogs = source.fog if isinstance(source, LookRanges) else (source.fog,)
+        # Each fog once: a choice may be listed twice to be drawn twice as often.
+        self._fogs = tuple(dict.fromkeys(source.fog)) if isinstance(source, LookRanges) else (source.fog,)
         self._physics = self._scene = self._response = None
         self._cameras, self._sky_uploaded = {}, {}
         self.look = None
