@@ -48,7 +48,7 @@ PLAIN = "none"      # the env without looks (mjland.load's look=None)
 def make_env(look: str):
     """`mjland.bench.make_image_env` with `look` (PLAIN: without looks), seeded: every child of a count
     draws the same looks."""
-    return bench.make_image_env(seed=0) if look == PLAIN else bench.make_image_env(look=look, seed=0)
+    return bench.make_image_env(look=None if look == PLAIN else look, seed=0)
 
 
 CLOCKS = dict(wall=time.perf_counter, thread=time.thread_time)
@@ -63,17 +63,17 @@ def time_per_step(step, seconds: float, clock) -> float:
     return (clock() - started) / count
 
 
-def paired_ratios(looks: list, rounds: int, seconds: float, clock) -> dict:
+def paired_ratios(look_names: list, rounds: int, seconds: float, clock) -> dict:
     """{look: time per step over the plain env's, one ratio per round}."""
-    names = [PLAIN] + list(looks)
+    names = [PLAIN] + list(look_names)
     steps = {name: make_env(name) for name in names}
     for step, _ in steps.values():
         bench.timed_loop(step, 0.5)                # first frames
-    ratios = {look: [] for look in looks}
+    ratios = {look: [] for look in look_names}
     for round_ in range(rounds):
         order = names if round_ % 2 == 0 else list(reversed(names))
         cost = {name: time_per_step(steps[name][0], seconds, clock) for name in order}
-        for look in looks:
+        for look in look_names:
             ratios[look].append(cost[look] / cost[PLAIN])
     for _, close in steps.values():
         close()
