@@ -586,6 +586,21 @@ def test_the_rate_leaves_a_validation_out_and_the_eta_keeps_it(monkeypatch):
     assert out.getvalue().splitlines()[-1].startswith("[1m00s] step 2000/10000 (20%), 50 steps/s, 25 updates/s, ETA 8m00s")
 
 
+def test_the_eta_is_the_wall_budget_left_when_the_budget_ends_the_run_first(monkeypatch):
+    """1000 env steps in 100 s leave 8000 for 13m20s; a 200 s wall budget at 110 s of the run's wall ends
+    it in 1m30s, and the line says so; a budget that outlasts the steps leaves the ETA as it is."""
+    from mjland.training import progress as progress_module
+    for budget, eta in ((200.0, "ETA 1m30s (the wall budget)"), (5000.0, "ETA 13m20s;")):
+        clock = {"now": 1000.0}
+        monkeypatch.setattr(progress_module.time, "time", lambda: clock["now"])
+        out = io.StringIO()
+        report = Progress(10_000, stream=out, interactive=False, wall_budget_s=budget)
+        report.start(1000, 0)
+        clock["now"] += progress_module.LOG_EVERY_S + 40.0
+        report.update(2000, 500, 110.0)
+        assert eta in out.getvalue().splitlines()[-1]
+
+
 def test_a_resumed_run_shows_its_best_validation_until_its_next_one(monkeypatch):
     """The checkpoint keeps the best validation's selection score; the progress line of the resumed run
     shows it in a validation line's words, then each new validation as usual."""

@@ -3,7 +3,8 @@
 Interactive (a terminal): a tqdm bar with elapsed time, ETA, env steps/s and updates/s of the last
 interval and the last validation. Redirected to a file: the same numbers as a plain line every
 `LOG_EVERY_S` seconds, no carriage-return redraws, the ETA from the loop's average rate since it began
-(its validations included, as the remaining steps will have theirs). In both, a line when each
+(its validations included, as the remaining steps will have theirs), or the wall budget's time left
+when that ends the run first (the bar then shows the budget left beside its own ETA). In both, a line when each
 warm-start phase begins and ends, one line per validation and, at the end, the run's result file.
 Inside a phase (a DAgger round flies env steps between its cloning updates) no rate or ETA is shown:
 they would be the phase's, not the training loop's; the rates start afresh when the phase ends. The
@@ -42,12 +43,14 @@ class Progress:
       total_steps: the run's env steps.
       stream: where to write (default stderr).
       interactive: a live bar (default: when `stream` is a terminal).
+      wall_budget_s: the run's wall budget (it stops at the first episode end past it), or None.
     """
 
-    def __init__(self, total_steps: int, stream=None, interactive: bool = None):
+    def __init__(self, total_steps: int, stream=None, interactive: bool = None, wall_budget_s: float = None):
         self.stream = stream or sys.stderr
         self.interactive = self.stream.isatty() if interactive is None else interactive
         self.total = total_steps
+        self.wall_budget_s = wall_budget_s
         self._bar = None
         self._last = None          # (time, step, updates) of the last rate sample
         self._began = None         # (time, step) where the loop's average rate starts
@@ -91,17 +94,23 @@ class Progress:
             self._rates = ((step - last_step) / span, (updates - last_updates) / span)
             self._last = (now, step, updates)
         steps_per_s, updates_per_s = self._rates
+        budget_left = None if self.wall_budget_s is None else max(self.wall_budget_s - wall, 0.0)
         if self._bar is not None:
             self._bar.update(min(step, self.total) - self._bar.n)
             self._bar.set_postfix_str(f"{steps_per_s:.0f} steps/s, {updates_per_s:.0f} updates/s, "
-                                      f"last validation: {self._validation}", refresh=False)
+                                      + ("" if budget_left is None else f"wall budget left {duration(budget_left)}, ")
+                                      + f"last validation: {self._validation}", refresh=False)
         elif now - self._last_line >= LOG_EVERY_S:
             self._last_line = now
             began, began_step = self._began
             eta = (self.total - step) * (now - began) / (step - began_step) if step > began_step else float("inf")
+            if budget_left is not None and budget_left < eta:
+                eta_text = f"{duration(budget_left)} (the wall budget)"
+            else:
+                eta_text = duration(eta) if eta != float("inf") else "?"
             self.say(f"[{duration(wall)}] step {step}/{self.total} ({step / self.total:.0%}), "
                      f"{steps_per_s:.0f} steps/s, {updates_per_s:.0f} updates/s, "
-                     f"ETA {duration(eta) if eta != float('inf') else '?'}; last validation: {self._validation}")
+                     f"ETA {eta_text}; last validation: {self._validation}")
 
     def resumed(self, best: str) -> None:
         """The run resumes with validations behind it: until its next one, the line shows the best."""

@@ -541,7 +541,7 @@ def train(settings: RunSettings, config: Config, logdir: str, resume: bool = Fal
     check_config(config)
     if settings.init_policy and not resume:
         read_init_policy(settings.init_policy, config)   # a bad file is refused before the run directory exists
-    progress = progress or Progress(settings.steps)
+    progress = progress or Progress(settings.steps, wall_budget_s=settings.wall_budget_s)
     threads = settings.threads or torch.get_num_threads()
     settings = dataclasses.replace(settings, threads=threads)
     torch.set_num_threads(threads)
