@@ -4,8 +4,9 @@ Interactive (a terminal): a tqdm bar with elapsed time, ETA, env steps/s and upd
 interval and the last validation. Redirected to a file: the same numbers as a plain line every
 `LOG_EVERY_S` seconds, no carriage-return redraws, the ETA from the loop's average rate since it began
 (its validations included, as the remaining steps will have theirs), or the wall budget's time left
-when that ends the run first (the bar then shows the budget left beside its own ETA). In both, a line when each
-warm-start phase begins and ends, one line per validation and, at the end, the run's result file.
+when that ends the run first (the bar then shows the budget left beside its own ETA). In both, a line
+when each warm-start phase begins and ends, one line per validation and, at the end, the run's result
+file.
 Inside a phase (a DAgger round flies env steps between its cloning updates) no rate or ETA is shown:
 they would be the phase's, not the training loop's; the rates start afresh when the phase ends. The
 rates leave a validation's time out: they are the training loop's speed.
