@@ -373,7 +373,8 @@ def main(argv):
     from mjland.evaluate import fly, summarise
     from mjland.weather import parse_turbulence
     options = flags.FLAGS
-    env = mjland.load(options.task, seed=options.seed, weather=cli.weather_from_flags())
+    # No image: the law flies on the state, and rendering is most of a step.
+    env = mjland.load(options.task, seed=options.seed, image_pipeline=None, weather=cli.weather_from_flags())
     policy = Autopilot(env, assumed_w20=parse_turbulence(options.assumed_turbulence))
     outcomes, returns = [], []
     for _ in range(options.episodes):
