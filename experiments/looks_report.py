@@ -11,11 +11,14 @@ looks of `mjland.sim.looks.HELD_OUT` and the sweep `mjland.sim.looks.SWEEP` (or 
 `--out`: looks.md (policy x look: landed and the mean lateral error at touchdown), looks.json (every
 summary, the command, the machine and the wall-clock) and sweep.png (landed share along each sweep).
 The autopilot flies on the privileged state: its row shows the looks leave the flights themselves alone.
+`--workers N` flies N (policy, look) cells at a time in processes of their own, one torch thread each;
+the cells and the files are the same as one process gives (each cell's episodes are seeded alike).
 """
 
 import argparse
 import collections
 import json
+import multiprocessing
 import os
 import platform
 import shlex
@@ -24,6 +27,7 @@ import time
 
 from mjland.bench import markdown_table
 from mjland.evaluate import evaluate_policy
+from mjland.files import atomic_write_json
 from mjland.sim import looks
 from mjland.training.rundir import cpu_model
 
@@ -37,14 +41,28 @@ def parse_policy(text: str, task: str) -> tuple:
     return (head, tail) if separator and head.startswith("land_") else (task, text)
 
 
-def fly_all(policies, look_names, episodes, seed, perturb):
-    """Evaluates each (task, policy) in each look; yields dict(task, policy, look, summary, wall_s)."""
-    for task, policy in policies:
-        for look in look_names:
-            started = time.perf_counter()
-            result = evaluate_policy(task, policy, episodes, seed, perturb=perturb, look=look)
-            yield dict(task=task, policy=policy, look=look, summary=result["summary"],
-                       wall_s=time.perf_counter() - started)
+def fly_cell(cell: tuple) -> dict:
+    """One (task, policy, look, episodes, seed, perturb) cell: dict(task, policy, look, summary, wall_s)."""
+    task, policy, look, episodes, seed, perturb = cell
+    started = time.perf_counter()
+    result = evaluate_policy(task, policy, episodes, seed, perturb=perturb, look=look)
+    return dict(task=task, policy=policy, look=look, summary=result["summary"], wall_s=time.perf_counter() - started)
+
+
+def _one_torch_thread():
+    import torch
+    torch.set_num_threads(1)   # N workers on N cores: more threads each would only contend
+
+
+def fly_all(policies, look_names, episodes, seed, perturb, workers: int = 1):
+    """Evaluates each (task, policy) in each look, in `workers` processes; yields `fly_cell`'s dicts in
+    the order policy by policy, look by look, whatever order they finish in."""
+    cells = [(task, policy, look, episodes, seed, perturb) for task, policy in policies for look in look_names]
+    if workers == 1:
+        yield from map(fly_cell, cells)
+        return
+    with multiprocessing.get_context("spawn").Pool(workers, initializer=_one_torch_thread) as pool:
+        yield from pool.imap(fly_cell, cells)
 
 
 def landed_cell(summary) -> str:
@@ -131,6 +149,7 @@ def main(argv=None):
     parser.add_argument("--out", required=True, help="directory for looks.md, looks.json, sweep.png (made if absent)")
     parser.add_argument("--from_json", action="store_true", help="fly nothing: rewrite looks.md and sweep.png "
                         "from the looks.json in --out")
+    parser.add_argument("--workers", type=int, default=1, help="cells flown at a time, each in its own process")
     args = parser.parse_args(argv)
     if args.from_json:
         with open(os.path.join(args.out, "looks.json")) as f:
@@ -140,6 +159,8 @@ def main(argv=None):
         raise ValueError("give at least one --policy (or --from_json)")
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {args.workers}")
     look_names = list(args.looks.split(";")) if args.looks else list(DEFAULT_LOOKS)
     for name in look_names:
         looks.resolve(name)                  # a bad name fails now, not after an hour of flying
@@ -150,13 +171,12 @@ def main(argv=None):
                   episodes=args.episodes, seed=args.seed, perturb=args.perturb, wall_s=0.0,
                   results=[])
     started = time.perf_counter()
-    for row in fly_all(policies, look_names, args.episodes, args.seed, args.perturb):
+    for row in fly_all(policies, look_names, args.episodes, args.seed, args.perturb, args.workers):
         report["results"].append(row)
         report["wall_s"] = time.perf_counter() - started
         print(f"{row['task']} {row['policy']} {row['look']}: {landed_cell(row['summary'])} ({row['wall_s']:.0f} s)",
               flush=True)
-        with open(os.path.join(args.out, "looks.json"), "w") as f:     # rewritten as it goes: a partial run counts
-            json.dump(report, f, indent=1)
+        atomic_write_json(report, os.path.join(args.out, "looks.json"))   # as it goes: a partial run counts
     write_outputs(report, args.out)
     print(markdown(report["results"], look_names))
     print(f"wrote {args.out}/looks.md, looks.json, sweep.png ({report['wall_s']:.0f} s)")

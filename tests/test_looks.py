@@ -1,6 +1,7 @@
 """Looks: seeded per-episode randomization of what the camera sees, held-out looks, the camera response."""
 
 import dataclasses
+import json
 import math
 
 import mujoco
@@ -323,3 +324,28 @@ def test_report_cells_tables_and_sweep_points():
         "land_case2", "policies/land_case2.pt")
     assert looks_report.parse_policy("policies/land_random.pt", "land_random") == ("land_random",
                                                                                    "policies/land_random.pt")
+
+
+def test_report_flown_in_worker_processes_matches_one_process(tmp_path):
+    """`--workers 2` spreads the (policy, look) cells over two processes: same rows, same order, same files."""
+    from experiments import looks_report
+    reports = {}
+    for workers in (1, 2):
+        out = tmp_path / f"workers{workers}"
+        looks_report.main(["--policy", "land_case1:policies/land_case1.pt", "--policy", "land_case1:zero",
+                           "--episodes", "1", "--looks", "default;gain=0.7", "--workers", str(workers),
+                           "--out", str(out)])
+        reports[workers] = json.loads((out / "looks.json").read_text())
+    cells = {workers: [(row["policy"], row["look"], row["summary"]) for row in report["results"]]
+             for workers, report in reports.items()}
+    assert [cell[:2] for cell in cells[2]] == [("policies/land_case1.pt", "default"),
+                                               ("policies/land_case1.pt", "gain=0.7"),
+                                               ("zero", "default"), ("zero", "gain=0.7")]
+    assert cells[2] == cells[1]
+    assert cells[1][0][2]["success_rate"] == 1.0   # the shipped policy lands its fixed start: real flights
+
+
+def test_report_refuses_fewer_than_one_worker(tmp_path):
+    from experiments import looks_report
+    with pytest.raises(ValueError, match="--workers must be at least 1, got 0"):
+        looks_report.main(["--policy", "autopilot", "--workers", "0", "--out", str(tmp_path)])
