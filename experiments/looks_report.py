@@ -12,7 +12,7 @@ looks of `mjland.sim.looks.HELD_OUT` and the sweep `mjland.sim.looks.SWEEP` (or 
 summary, the command, the machine and the wall-clock) and sweep.png (landed share along each sweep).
 The autopilot flies on the privileged state: its row shows the looks leave the flights themselves alone.
 `--workers N` flies N (policy, look) cells at a time in processes of their own, one torch thread each;
-the cells and the files are the same as one process gives (each cell's episodes are seeded alike).
+the cells are the same as one process gives, in the same order (each cell's episodes are seeded alike).
 """
 
 import argparse

@@ -327,7 +327,7 @@ def test_report_cells_tables_and_sweep_points():
 
 
 def test_report_flown_in_worker_processes_matches_one_process(tmp_path):
-    """`--workers 2` spreads the (policy, look) cells over two processes: same rows, same order, same files."""
+    """`--workers 2` spreads the (policy, look) cells over two processes: the same rows in the same order."""
     from experiments import looks_report
     reports = {}
     for workers in (1, 2):
