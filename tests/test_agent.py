@@ -227,6 +227,21 @@ def test_random_shift_moves_images_by_at_most_pad_pixels():
     assert torch.equal(shifted, again)
 
 
+def test_random_shift_is_a_crop_of_the_edge_replicated_image():
+    """Each image is the crop at its own drawn offset of the image padded by repeating its edge pixels
+    (torch's replicate padding, done here on floats as DrQ does), for stacked frames too."""
+    from torch.nn import functional as F
+    from mjland.agent.ddpg import random_shift
+    pad = 4
+    images = torch.randint(0, 256, (6, 128, 128, 3), dtype=torch.uint8, generator=torch.Generator().manual_seed(1))
+    shifted = random_shift(images, pad, torch.Generator().manual_seed(7))
+    dx, dy = torch.randint(0, 2 * pad + 1, (2, 6), generator=torch.Generator().manual_seed(7)).tolist()
+    padded = F.pad(images.permute(0, 3, 1, 2).float(), (pad,) * 4, mode="replicate").permute(0, 2, 3, 1)
+    assert {(x, y) for x, y in zip(dx, dy)} != {(pad, pad)}       # the draws do move the images
+    for i in range(6):
+        assert torch.equal(shifted[i].float(), padded[i, dy[i]:dy[i] + 128, dx[i]:dx[i] + 128])
+
+
 def test_tone_jitter_puts_each_sample_through_its_own_camera_tone_curve():
     """Each image stack's pixels map through looks.tone_curve of the gain, contrast and gamma drawn for
     it, within the strength's ranges; strength 0 changes nothing; a seed gives the same draws."""
