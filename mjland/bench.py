@@ -51,7 +51,8 @@ stack `History` keeps.
 
 `--camera_options` adds `fast` with each camera option of the agent on (`augment_tone` 0.5: a tone
 curve drawn per sample on the actor's images; `normalise_image`: each image standardised before the
-encoder, in acting too) and prints its ms per update (and per collection step) over plain `fast`'s.
+encoder, in acting too; `augment_pad` 4: a random shift of up to 4 pixels of every image a batch
+holds) and prints its ms per update (and per collection step) over plain `fast`'s.
 
 From these it prints the fast / paper ratio of updates/s at each batch size, the goal check at
 batch 64 (fast >= 20 updates/s and >= 5x paper; PASS/FAIL is printed, the exit status stays 0),
@@ -401,7 +402,8 @@ def add_env_arguments(parser: argparse.ArgumentParser) -> None:
 # -- train: updates/s and collection env steps/s of the agent presets --------------------------
 
 TRAIN_PRESETS = ("paper", "fast")      # the default rows; --presets names others (`sensors`: 4-frame stacks)
-CAMERA_OPTIONS = {"fast+augment_tone": dict(augment_tone=0.5), "fast+normalise_image": dict(normalise_image=True)}
+CAMERA_OPTIONS = {"fast+augment_tone": dict(augment_tone=0.5), "fast+normalise_image": dict(normalise_image=True),
+                  "fast+augment_pad": dict(augment_pad=4)}
 REPLAY_FILL = 3000          # transitions in the main replay (frames rendered under random actions)
 DEMO_FILL = 1000            # transitions in the demonstration replay (presets with demonstrations)
 GOAL_BATCH, GOAL_UPDATES_PER_S, GOAL_RATIO = 64, 20.0, 5.0
@@ -638,7 +640,7 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds")
     parser.add_argument("--devices", default="auto", help="auto (cpu, and cuda when available), cpu, cuda or cpu,cuda")
     parser.add_argument("--camera_options", action="store_true",
-                        help="also measure fast with augment_tone 0.5 and with normalise_image")
+                        help="also measure fast with augment_tone 0.5, with normalise_image and with augment_pad 4")
     parser.add_argument("--json", metavar="FILE", help="also write the numbers to FILE")
 
 
