@@ -97,6 +97,20 @@ def sweep_points(look_names) -> dict:
     return dict(points)
 
 
+def short_names(paths) -> dict:
+    """{path: the fewest trailing components of it that no other path ends with}: the legend's names
+    ('policy.pt' of two runs become 'run-a/policy.pt' and 'run-b/policy.pt')."""
+    parts = {path: os.path.normpath(path).split(os.sep) for path in paths}
+    names = {}
+    for path, components in parts.items():
+        for k in range(1, len(components) + 1):
+            tail = components[-k:]
+            if all(other[-k:] != tail for other_path, other in parts.items() if other_path != path):
+                break
+        names[path] = "/".join(tail)
+    return names
+
+
 def plot_sweep(rows, look_names, path) -> None:
     """Landed share along each sweep field, one line per policy (nothing without sweep looks)."""
     points = sweep_points(look_names)
@@ -107,19 +121,23 @@ def plot_sweep(rows, look_names, path) -> None:
     from matplotlib import pyplot as plt
     rates = {(row["task"], row["policy"], row["look"]): row["summary"]["success_rate"] for row in rows}
     policies = list(dict.fromkeys((row["task"], row["policy"]) for row in rows))
-    figure, axes = plt.subplots(1, len(points), figsize=(3.2 * len(points), 2.8), sharey=True, squeeze=False)
+    names = short_names([policy for _, policy in policies])
+    legend_rows = -(-len(policies) // 2)
+    legend_height = 0.25 * legend_rows + 0.1     # inches below the plots, where long names fit
+    figure, axes = plt.subplots(1, len(points), figsize=(3.2 * len(points), 2.8 + legend_height), sharey=True,
+                                squeeze=False)
     for axis, (field, values) in zip(axes[0], points.items()):
         for task, policy in policies:
             measured = [(value, rates[(task, policy, name)]) for value, name in values
                         if (task, policy, name) in rates]
             if measured:
-                axis.plot(*zip(*measured), marker="o", label=f"{os.path.basename(policy)} ({task})")
+                axis.plot(*zip(*measured), marker="o", label=f"{names[policy]} ({task})")
         axis.set_xlabel(field)
         axis.set_ylim(-0.05, 1.05)
         axis.grid(alpha=0.3)
     axes[0][0].set_ylabel("landed share")
-    axes[0][-1].legend(fontsize=7)
-    figure.tight_layout()
+    figure.legend(*axes[0][0].get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=7, frameon=False)
+    figure.tight_layout(rect=(0, legend_height / (2.8 + legend_height), 1, 1))
     figure.savefig(path, dpi=80)
     plt.close(figure)
 

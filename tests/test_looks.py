@@ -326,6 +326,16 @@ def test_report_cells_tables_and_sweep_points():
                                                                                    "policies/land_random.pt")
 
 
+def test_report_legend_names_tell_policies_of_the_same_file_name_apart():
+    from experiments import looks_report
+    assert looks_report.short_names(["docs/runs/a-seed0/policy.pt", "docs/runs/b-seed0/policy.pt",
+                                     "policies/land_random.pt", "autopilot"]) == {
+        "docs/runs/a-seed0/policy.pt": "a-seed0/policy.pt", "docs/runs/b-seed0/policy.pt": "b-seed0/policy.pt",
+        "policies/land_random.pt": "land_random.pt", "autopilot": "autopilot"}
+    # The same file flown under two tasks: one name (the legend adds the task).
+    assert looks_report.short_names(["x/policy.pt", "x/policy.pt"]) == {"x/policy.pt": "policy.pt"}
+
+
 def test_report_flown_in_worker_processes_matches_one_process(tmp_path):
     """`--workers 2` spreads the (policy, look) cells over two processes: the same rows in the same order."""
     from experiments import looks_report
