@@ -136,7 +136,10 @@ def plot_sweep(rows, look_names, path) -> None:
         axis.set_ylim(-0.05, 1.05)
         axis.grid(alpha=0.3)
     axes[0][0].set_ylabel("landed share")
-    figure.legend(*axes[0][0].get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=7, frameon=False)
+    legend = {}     # every policy once, also one measured along some sweeps only
+    for axis in axes[0]:
+        legend.update(zip(*reversed(axis.get_legend_handles_labels())))
+    figure.legend(list(legend.values()), list(legend), loc="lower center", ncol=2, fontsize=7, frameon=False)
     figure.tight_layout(rect=(0, legend_height / (2.8 + legend_height), 1, 1))
     figure.savefig(path, dpi=80)
     plt.close(figure)
