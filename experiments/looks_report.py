@@ -11,8 +11,9 @@ looks of `mjland.sim.looks.HELD_OUT` and the sweep `mjland.sim.looks.SWEEP` (or 
 `--out`: looks.md (policy x look: landed and the mean lateral error at touchdown), looks.json (every
 summary, the command, the machine and the wall-clock) and sweep.png (landed share along each sweep).
 The autopilot flies on the privileged state: its row shows the looks leave the flights themselves alone.
-`--workers N` flies N (policy, look) cells at a time in processes of their own, one torch thread each;
-the cells are the same as one process gives, in the same order (each cell's episodes are seeded alike).
+`--workers N` flies N (policy, look) cells at a time in processes of their own, one torch thread and one
+llvmpipe render thread each (`LP_NUM_THREADS`, unless set); the cells are the same as one process gives,
+in the same order (each cell's episodes are seeded alike).
 """
 
 import argparse
@@ -49,9 +50,12 @@ def fly_cell(cell: tuple) -> dict:
     return dict(task=task, policy=policy, look=look, summary=result["summary"], wall_s=time.perf_counter() - started)
 
 
-def _one_torch_thread():
+def _one_thread_each():
+    """A worker's initializer: N workers on N cores, so more threads each would only contend. Mesa reads
+    LP_NUM_THREADS when the worker's first GL context is made, after this."""
     import torch
-    torch.set_num_threads(1)   # N workers on N cores: more threads each would only contend
+    torch.set_num_threads(1)
+    os.environ.setdefault("LP_NUM_THREADS", "1")
 
 
 def fly_all(policies, look_names, episodes, seed, perturb, workers: int = 1):
@@ -61,7 +65,7 @@ def fly_all(policies, look_names, episodes, seed, perturb, workers: int = 1):
     if workers == 1:
         yield from map(fly_cell, cells)
         return
-    with multiprocessing.get_context("spawn").Pool(workers, initializer=_one_torch_thread) as pool:
+    with multiprocessing.get_context("spawn").Pool(workers, initializer=_one_thread_each) as pool:
         yield from pool.imap(fly_cell, cells)
 
 

@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import math
+import os
 
 import mujoco
 import numpy as np
@@ -353,6 +354,19 @@ def test_report_flown_in_worker_processes_matches_one_process(tmp_path):
                                                ("zero", "default"), ("zero", "gain=0.7")]
     assert cells[2] == cells[1]
     assert cells[1][0][2]["success_rate"] == 1.0   # the shipped policy lands its fixed start: real flights
+
+
+def test_report_worker_takes_one_render_thread_unless_told(monkeypatch):
+    """Each worker's llvmpipe would start a render thread per core: N workers on N cores contend."""
+    import torch
+    from experiments import looks_report
+    monkeypatch.setattr(torch, "set_num_threads", lambda count: None)   # this test process keeps its own
+    monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+    looks_report._one_thread_each()
+    assert os.environ["LP_NUM_THREADS"] == "1"
+    monkeypatch.setenv("LP_NUM_THREADS", "0")
+    looks_report._one_thread_each()
+    assert os.environ["LP_NUM_THREADS"] == "0"
 
 
 def test_report_refuses_fewer_than_one_worker(tmp_path):
