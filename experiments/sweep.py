@@ -518,7 +518,8 @@ def define_flags(flag_values=flags.FLAGS) -> None:
     flags.DEFINE_list("seeds", [str(defaults.seed)], "Seeds (integers).", **define)
     flags.DEFINE_multi_string("set", [], "option=v1,v2: an agent option (or a run setting: "
                               f"{', '.join(SETTING_KINDS)}) and its values; tuples as 16x16. Repeatable.", **define)
-    flags.DEFINE_integer("steps", defaults.steps, "Env steps per trial.", lower_bound=1, **define)
+    flags.DEFINE_integer("steps", None, "Env steps per trial (default: the task's, mjland.training.settings."
+                         "DEFAULT_STEPS).", lower_bound=1, **define)
     flags.DEFINE_integer("eval_every", defaults.eval_every, "Env steps between validations.", lower_bound=1, **define)
     flags.DEFINE_integer("eval_episodes", defaults.eval_episodes, "Episodes per validation.", lower_bound=1,
                          **define)

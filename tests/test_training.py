@@ -23,8 +23,8 @@ from mjland.autopilot import Autopilot
 from mjland.sim.sensors import SENSOR_SIZE
 from mjland.tasks import STATE_SIZE
 from mjland.training import command, rundir, trainer, workers
+from mjland.training.settings import DEFAULT_STEPS, RunSettings
 from mjland.training.progress import Progress
-from mjland.training.settings import RunSettings
 
 TINY = dict(conv_channels=(4, 4, 4), downsample=2, actor_hidden=(32,), critic_hidden=(32,), batch_size=16,
             replay_capacity=2_000)
@@ -623,6 +623,22 @@ def test_a_resumed_run_shows_its_best_validation_until_its_next_one(monkeypatch)
     clock["now"] += progress_module.LOG_EVERY_S
     report.update(7000, 3000, 160.0)
     assert out.getvalue().splitlines()[-1].endswith("last validation: landed 100%, lateral error 0.10 m, return 110.0")
+
+
+def test_steps_default_to_the_tasks_own_and_a_resume_keeps_its_recorded():
+    assert set(DEFAULT_STEPS) == set(mjland.TASKS)
+    assert RunSettings().steps == 160_000 and RunSettings(task="land_random").steps == 400_000
+    for argv, steps in ((["--task", "land_random"], 400_000), (["--task", "land_case3"], 160_000),
+                        (["--task", "land_random", "--steps", "500"], 500)):
+        values = flags.FlagValues()
+        command.define_flags(values)
+        values(["train.py"] + argv)
+        assert command.settings_from_flags(values).steps == steps, argv
+    values = flags.FlagValues()
+    command.define_flags(values)
+    values(["train.py", "--resume"])
+    recorded = RunSettings(task="land_random", steps=160_000)
+    assert command.settings_from_flags(values, recorded).steps == 160_000
 
 
 def test_flags_have_the_agent_options_types_and_refuse_bad_values():

@@ -167,6 +167,13 @@ def test_grid_names_orders_and_types_its_trials():
     assert sweep.parse_value("steps", 500) == 500 and sweep.parse_value("wall_budget_s", 60) == 60.0
 
 
+def test_a_trial_without_steps_trains_for_its_tasks_default():
+    trials = trials_of(["--tasks", "land_case1,land_random"])
+    assert [trial.run_settings(threads=1, device="cpu").steps for trial in trials] == [160_000, 400_000]
+    trials = trials_of(["--tasks", "land_random", "--steps", "500"])
+    assert trials[0].run_settings(threads=1, device="cpu").steps == 500
+
+
 def test_a_look_reaches_every_trial_and_a_held_out_one_is_refused():
     (trial,) = trials_of(["--look=random"])
     assert trial.run_settings(threads=1, device="cpu").look == "random"

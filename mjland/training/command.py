@@ -14,7 +14,7 @@ import mjland
 from mjland import cli
 from mjland.agent.config import DEFAULT_PRESET, PRESETS, CHOICES, Config, from_saved, preset
 from mjland.training import rundir
-from mjland.training.settings import RunSettings, settings_from_record
+from mjland.training.settings import DEFAULT_STEPS, RunSettings, settings_from_record
 from mjland.weather import parse_turbulence
 
 DIVERGED_STATUS = 1
@@ -26,8 +26,9 @@ def define_flags(flag_values=flags.FLAGS) -> None:
     defaults = RunSettings()
     flags.DEFINE_enum("task", defaults.task, mjland.TASKS, "The task to learn.", **define)
     flags.DEFINE_enum("agent", DEFAULT_PRESET, list(PRESETS), "Agent preset (docs/training.md).", **define)
-    flags.DEFINE_integer("steps", defaults.steps, "Environment steps to train for (whole episodes: the last may "
-                         "run past it).", lower_bound=1, **define)
+    task_steps = ", ".join(f"{task} {steps:,}" for task, steps in DEFAULT_STEPS.items())
+    flags.DEFINE_integer("steps", None, "Environment steps to train for (whole episodes: the last may run past "
+                         f"it). Default: the task's ({task_steps}).", lower_bound=1, **define)
     flags.DEFINE_integer("seed", defaults.seed, "Seed of everything: networks, noise, replay sampling, env draws.",
                          **define)
     flags.DEFINE_enum("device", defaults.device, ["auto", "cpu", "cuda"], "auto: CUDA when present.", **define)
@@ -96,9 +97,9 @@ def settings_from_flags(values=flags.FLAGS, base: RunSettings = None) -> RunSett
 
     Args:
       values: the parsed flags.
-      base: the settings the given flags change (default `RunSettings()`).
+      base: the settings the given flags change (default: `RunSettings` of the task, its steps the task's).
     """
-    base = base or RunSettings()
+    base = base or RunSettings(task=values.task)
     parsed = dict(task=values.task, agent=values.agent, steps=values.steps, seed=values.seed, device=values.device,
                   threads=values.threads, eval_every=values.eval_every, eval_episodes=values.eval_episodes,
                   checkpoint_every=values.checkpoint_every,

@@ -14,6 +14,11 @@ def cuda_available() -> bool:
     return torch.cuda.is_available()
 
 
+# The recipe's length per task (docs/results.md): a random start asks more than a perturbed one, and
+# land_random's seeds landed more of the report's starts at 400k than at 160k, inside its 3 hours.
+DEFAULT_STEPS = dict(land_case1=160_000, land_case2=160_000, land_case3=160_000, land_random=400_000)
+
+
 @dataclasses.dataclass(frozen=True)
 class RunSettings:
     """What a run does besides the agent's hyperparameters.
@@ -21,7 +26,8 @@ class RunSettings:
     Args:
       task: a task name (`mjland.TASKS`).
       agent: the preset the agent config came from (recorded; `train` takes the config itself).
-      steps: env steps to train for (whole episodes: the last may run past it).
+      steps: env steps to train for (whole episodes: the last may run past it); None: the task's
+        `DEFAULT_STEPS`.
       seed: seeds the networks, noise, replay sampling and the training env's draws.
       device: auto (CUDA when present), cpu or cuda.
       threads: torch's CPU threads (0: torch's default for this machine).
@@ -43,7 +49,7 @@ class RunSettings:
     """
     task: str = "land_case1"
     agent: str = "recipe"
-    steps: int = 160_000
+    steps: int = None
     seed: int = 0
     device: str = "auto"
     threads: int = 0
@@ -62,6 +68,8 @@ class RunSettings:
     def __post_init__(self):
         if self.task not in mjland.TASKS:
             raise ValueError(f"Unknown task {self.task!r}; valid tasks: {', '.join(mjland.TASKS)}")
+        if self.steps is None:
+            object.__setattr__(self, "steps", DEFAULT_STEPS[self.task])
         for name in ("steps", "eval_every", "eval_episodes", "checkpoint_every", "num_envs"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
