@@ -401,6 +401,25 @@ def test_agent_options_are_refused_outside_their_range(bad, message):
         preset("fast", **bad)
 
 
+def test_the_actors_learning_rate_drops_at_its_env_step_and_the_two_options_go_together():
+    config = preset("recipe", lr_actor_late=3e-5, lr_actor_late_from=200_000)
+    assert [config.actor_learning_rate(step) for step in (0, 199_999, 200_000, 400_000)] == [1e-4, 1e-4, 3e-5, 3e-5]
+    assert preset("recipe").actor_learning_rate(10**9) == 1e-4
+    for half in (dict(lr_actor_late=3e-5), dict(lr_actor_late_from=200_000)):
+        with pytest.raises(ValueError, match="lr_actor_late and lr_actor_late_from go together"):
+            preset("recipe", **half)
+
+
+def test_an_actor_learning_rate_of_zero_holds_the_actor_and_the_critic_still_learns():
+    agent = DDPG(preset("fast", **dict(TINY, policy_delay=1)), SPEC, 21, seed=0)
+    actor, critics = ([p.detach().clone() for p in net.parameters()] for net in (agent.actor, agent.critics))
+    agent.set_actor_learning_rate(0.0)
+    for _ in range(3):
+        agent.update(_batch(np.random.default_rng(0)))
+    assert all(torch.equal(a, b) for a, b in zip(actor, agent.actor.parameters()))
+    assert not all(torch.equal(a, b) for a, b in zip(critics, agent.critics.parameters()))
+
+
 class _Payload:
     """Pickles as a call that creates `marker`: what a crafted policy file would run on an unsafe load."""
 

@@ -389,6 +389,19 @@ def test_update_every_sets_the_update_to_data_ratio(averaged_run):
     assert averaged_run.agent.updates == averaged_run.step // 4
 
 
+def test_the_late_actor_learning_rate_applies_from_its_env_step(tmp_path):
+    """A run whose actor learns at a vanishing rate from its first env step keeps the actor its warm
+    start made (that of a run with no RL update), while its critics learn."""
+    warm_only = _train(_settings(steps=60), _config(learning_starts=10_000), tmp_path / "warm")
+    late = _train(_settings(steps=60), _config(lr_actor_late=1e-12, lr_actor_late_from=1), tmp_path / "late")
+    assert warm_only.agent.updates == 0 and late.agent.updates > 10
+    for a, b in zip(warm_only.agent.actor.parameters(), late.agent.actor.parameters()):
+        assert torch.allclose(a, b, rtol=0, atol=1e-8)
+    assert not all(torch.equal(a, b) for a, b in zip(warm_only.agent.critics.parameters(),
+                                                     late.agent.critics.parameters()))
+    assert late.agent.actor_optimizer.param_groups[0]["lr"] == 1e-12
+
+
 def test_dagger_rounds_fly_the_actor_and_store_the_autopilots_labels(tmp_path):
     config = preset("dagger", **dict(TINY, demo_episodes=1, bc_pretrain_updates=3, dagger_iterations=1,
                                      dagger_episodes=1, dagger_updates=3))

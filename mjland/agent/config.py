@@ -51,6 +51,10 @@ class Config:
     tau: float = 0.001
     lr_actor: float = 1e-4
     lr_critic: float = 1e-3
+    # From env step `lr_actor_late_from` on (0 = never) the actor learns at `lr_actor_late`: what the
+    # fine-tune rounds that made the shipped policies did to a trained actor (3e-5), inside one run.
+    lr_actor_late: float = 0.0
+    lr_actor_late_from: int = 0
     batch_size: int = 64
     n_step: int = 1
     policy_delay: int = 1               # actor and target updates every k critic updates
@@ -93,6 +97,15 @@ class Config:
     def __post_init__(self):
         for field in dataclasses.fields(self):
             check_field(field.name, getattr(self, field.name))
+        if bool(self.lr_actor_late) != bool(self.lr_actor_late_from):
+            raise ValueError("agent options lr_actor_late and lr_actor_late_from go together: both > 0 (the actor's "
+                             f"learning rate from that env step on) or both 0, got {self.lr_actor_late!r} and "
+                             f"{self.lr_actor_late_from!r}")
+
+    def actor_learning_rate(self, env_step: int) -> float:
+        """The actor's learning rate at `env_step` of a run."""
+        late = self.lr_actor_late_from and env_step >= self.lr_actor_late_from
+        return self.lr_actor_late if late else self.lr_actor
 
 
 CHOICES = dict(critic_input=("image", "state"))
@@ -142,7 +155,8 @@ PRESETS["recipe"] = dataclasses.replace(PRESETS["dagger"], bc_weight=40.0, ou_si
 PRESETS["sensors"] = dataclasses.replace(PRESETS["recipe"], actor_sensors=True, frame_stack=4, history_stride=3)
 DEFAULT_PRESET = "recipe"
 # Options added after files of this format were first written, with the value those files used.
-ADDED_OPTIONS = dict(history_stride=1, actor_sensors=False, augment_tone=0.0, normalise_image=False)
+ADDED_OPTIONS = dict(history_stride=1, actor_sensors=False, augment_tone=0.0, normalise_image=False, lr_actor_late=0.0,
+                     lr_actor_late_from=0)
 
 
 def from_saved(saved: dict) -> Config:

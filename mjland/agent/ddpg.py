@@ -219,6 +219,11 @@ class DDPG:
             soft_update(self.critic_targets, self.critics, self.config.tau)
         return metrics
 
+    def set_actor_learning_rate(self, lr: float) -> None:
+        """The actor's Adam steps at `lr` from now on (its moments are kept)."""
+        for group in self.actor_optimizer.param_groups:
+            group["lr"] = lr
+
     def _bc_loss(self, predicted: torch.Tensor, demonstrated: torch.Tensor) -> torch.Tensor:
         """Mean squared error in normalised action units (each command scaled to [-1, 1])."""
         return F.mse_loss(predicted / self.actor.scale, demonstrated / self.actor.scale)

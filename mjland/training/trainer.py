@@ -432,6 +432,7 @@ class Trainer:
                                    config.frame_stack, config.history_stride)
         demos = (self.demos.sample(demo_batch, self.rng, config.n_step, config.gamma, config.frame_stack,
                                    config.history_stride) if demo_batch else None)
+        self.agent.set_actor_learning_rate(config.actor_learning_rate(self.step))
         metrics = self.agent.update(batch, demos)
         self._check_finite(metrics)
         if self.agent.updates % 100 == 0:
