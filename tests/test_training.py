@@ -402,6 +402,19 @@ def test_the_late_actor_learning_rate_applies_from_its_env_step(tmp_path):
     assert late.agent.actor_optimizer.param_groups[0]["lr"] == 1e-12
 
 
+def test_the_late_actor_learning_rate_applies_to_the_dagger_rounds_cloning(tmp_path):
+    """A DAgger round after the late rate's env step clones at that rate: with a vanishing one the
+    round leaves the actor as behaviour cloning made it (that of a run whose round makes no update)."""
+    dagger = dict(TINY, demo_episodes=1, bc_pretrain_updates=3, dagger_iterations=1, dagger_episodes=1)
+    no_round_updates = _train(_settings(steps=1), preset("dagger", **dict(dagger, dagger_updates=0)),
+                              tmp_path / "none")
+    late = _train(_settings(steps=1), preset("dagger", **dict(dagger, dagger_updates=3, lr_actor_late=1e-12,
+                                                              lr_actor_late_from=1)), tmp_path / "late")
+    assert late.agent.actor_optimizer.param_groups[0]["lr"] == 1e-12
+    for a, b in zip(no_round_updates.agent.actor.parameters(), late.agent.actor.parameters()):
+        assert torch.allclose(a, b, rtol=0, atol=1e-8)
+
+
 def test_dagger_rounds_fly_the_actor_and_store_the_autopilots_labels(tmp_path):
     config = preset("dagger", **dict(TINY, demo_episodes=1, bc_pretrain_updates=3, dagger_iterations=1,
                                      dagger_episodes=1, dagger_updates=3))

@@ -250,6 +250,7 @@ class Trainer:
     def _clone(self, logger, updates: int) -> None:
         """Behaviour-cloning updates on the demonstrations and, once it holds any, the replay."""
         config = self.config
+        self.agent.set_actor_learning_rate(config.actor_learning_rate(self.step))
         replay_batch = config.batch_size - config.batch_size // 4 if len(self.replay) else 0
         history = dict(frame_stack=config.frame_stack, stride=config.history_stride)
         for i in range(updates):
