@@ -42,7 +42,7 @@ RESULTS_PAGE = os.path.join(DOCS, "results.md")
 BEGIN, END = "<!-- results:begin (python -m experiments.results render) -->", "<!-- results:end -->"
 
 TASKS = ("land_case1", "land_case2", "land_case3", "land_random")
-# Training draws its starts from the run's seed and validates on mjland.training.trainer.VALIDATION_SEED,
+# Training draws its starts from the run's seed and validates on mjland.training.validation.VALIDATION_SEED,
 # so the report's starts come from a seed no run trains or chooses with: they are held out.
 REPORT_SEED = 100     # the starts of docs/results.json (evaluate)
 # The paper's section 5.3-5.4, one run per case on its fixed start: final height, lateral error (m).

@@ -1,7 +1,7 @@
 """Throughput benchmarks: environment steps/s against a bare MuJoCo floor, and training speed.
 
     python -m mjland.bench env [--seconds 1.5] [--rounds 5] [--json FILE]
-    python -m mjland.bench train [--batch_sizes 32,64,128] [--seconds 2] [--rounds 3]
+    python -m mjland.bench train [--batch_sizes 32,64,128] [--seconds 2] [--rounds 3] [--threads 1,2]
                                  [--devices auto|cpu|cuda|cpu,cuda] [--camera_options] [--json FILE]
     python -m mjland.bench collect [--seconds 6] [--train_steps 600] [--rounds 3] [--threads 1] [--json FILE]
 
@@ -60,7 +60,9 @@ the predicted end-to-end training speed 1 / (t_collect + t_update / update_every
 at each preset's default batch size (derived from the two measurements, not measured; it leaves
 out evaluation, checkpoints, logging and `fast`'s demonstration collection and behaviour-cloning
 warm start), and the replay's bytes per transition. torch's thread count is left at its default
-and printed.
+and printed; `--threads 1,2` measures every configuration at each of those counts, interleaved in the
+same rounds, prints each preset's ms per update at the others over the first, and derives the rest
+from the first.
 
 `collect` measures `--num_envs` (`mjland.training.workers`) on land_case1, in interleaved rounds of:
 
@@ -509,6 +511,9 @@ def run_train(args) -> int:
     try:
         devices = train_devices(args.devices)
         batch_sizes = [int(b) for b in args.batch_sizes.split(",") if b.strip()]
+        thread_counts = [int(t) for t in args.threads.split(",") if t.strip()]
+        if any(t < 1 for t in thread_counts):
+            raise ValueError(f"--threads {args.threads}: thread counts must be >= 1")
         configs = {name: preset(name) for name in dict.fromkeys(n.strip() for n in args.presets.split(",") if n.strip())}
         if not configs:
             raise ValueError("--presets names no preset")
@@ -525,10 +530,12 @@ def run_train(args) -> int:
             batch_sizes.append(config.batch_size)
     batch_sizes = sorted(set(batch_sizes))
     threads = torch.get_num_threads()
-    n_configs = len(devices) * len(configs) * (len(batch_sizes) + 1)
+    thread_counts = thread_counts or [threads]
+    n_configs = len(devices) * len(configs) * (len(batch_sizes) + 1) * len(thread_counts)
     print(f"Measuring {n_configs} configurations on {', '.join(devices)}, {args.rounds} interleaved rounds x "
           f"{args.seconds} s (~{n_configs * args.rounds * args.seconds:.0f} s) after filling the replays ...")
-    print(f"torch {torch.__version__}, torch.get_num_threads() = {threads} (default, not set)", flush=True)
+    print(f"torch {torch.__version__}, torch.get_num_threads() = {threads} by default; measured with "
+          f"{', '.join(map(str, thread_counts))} thread(s)", flush=True)
 
     probe = mjland.load(TASK, state=True)
     action_spec = probe.action_spec()
@@ -542,20 +549,28 @@ def run_train(args) -> int:
     fill_replays(replay, demos)
     fill_s = time.perf_counter() - fill_start
 
+    def runner_name(device, what, count):
+        return f"{device} {what}" + (f" {count}t" if len(thread_counts) > 1 else "")
+
     rng = np.random.default_rng(0)
     runners, closers, keys = {}, [], {}
     for device in devices:
         agents = {name: DDPG(config, action_spec, STATE_SIZE, device=device, seed=0) for name, config in configs.items()}
-        for batch_size in batch_sizes:          # round order: presets interleaved within each batch size
+        for batch_size in batch_sizes:          # round order: presets, then thread counts, within each batch size
             for name, config in configs.items():
-                label = f"{device} update {name} b{batch_size}"
-                runners[label] = make_update(agents[name], config, batch_size, replay, demos, rng)
-                keys[label] = dict(device=device, measurement="updates", preset=name, batch_size=batch_size)
+                for count in thread_counts:
+                    key = runner_name(device, f"update {name} b{batch_size}", count)
+                    runners[key] = with_threads(count, make_update(agents[name], config, batch_size, replay, demos, rng))
+                    keys[key] = dict(device=device, measurement="updates", preset=name, batch_size=batch_size,
+                                     threads=count)
         for i, name in enumerate(configs):
-            label = f"{device} collect {name}"
-            runners[label], close = make_collect(agents[name], seed=1 + i)
-            closers.append(close)
-            keys[label] = dict(device=device, measurement="collect env steps", preset=name, batch_size=None)
+            for count in thread_counts:
+                key = runner_name(device, f"collect {name}", count)
+                step, close = make_collect(agents[name], seed=1 + i)
+                runners[key] = with_threads(count, step)
+                closers.append(close)
+                keys[key] = dict(device=device, measurement="collect env steps", preset=name, batch_size=None,
+                                 threads=count)
     start = time.perf_counter()
     results = summarise_samples(interleave(runners, args.seconds, args.rounds))
     measure_s = time.perf_counter() - start
@@ -564,18 +579,28 @@ def run_train(args) -> int:
     for label, entry in results.items():
         entry.update(keys[label])
 
-    def rate(device, measurement, name, batch_size=None):
+    def rate(device, measurement, name, batch_size=None):   # the derived numbers: the first thread count's
         what = f"update {name} b{batch_size}" if measurement == "update" else f"collect {name}"
-        return results[f"{device} {what}"]
+        return results[runner_name(device, what, thread_counts[0])]
 
     info = dict(machine(), torch=torch.__version__, torch_threads=threads,
                 cuda=torch.cuda.get_device_name(0) if "cuda" in devices else "not used")
+    torch.set_num_threads(threads)
     print()
     print(markdown_table(
-        ("device", "measurement", "preset", "batch", "per s median", "range", "ms each"),
-        [(e["device"], e["measurement"], e["preset"], e["batch_size"] or "-", f"{e['median']:.1f}",
+        ("device", "measurement", "preset", "batch", "threads", "per s median", "range", "ms each"),
+        [(e["device"], e["measurement"], e["preset"], e["batch_size"] or "-", e["threads"], f"{e['median']:.1f}",
           f"{e['min']:.1f}-{e['max']:.1f}", f"{e['ms_per_step']:.2f}") for e in results.values()]))
     print()
+    if len(thread_counts) > 1:
+        for device in devices:
+            for name, config in configs.items():
+                first, *others = (results[runner_name(device, f"update {name} b{config.batch_size}", count)]["ms_per_step"]
+                                  for count in thread_counts)
+                print(f"{name} update (batch {config.batch_size}, {device}): "
+                      + ", ".join(f"{count} threads {ms / first:.2f}x the ms of {thread_counts[0]}"
+                                  for count, ms in zip(thread_counts[1:], others)))
+        print()
     derived = {}
     for device in devices:
         d = derived[device] = dict(ratio={}, predicted={})
@@ -641,7 +666,21 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--devices", default="auto", help="auto (cpu, and cuda when available), cpu, cuda or cpu,cuda")
     parser.add_argument("--camera_options", action="store_true",
                         help="also measure fast with augment_tone 0.5, with normalise_image and with augment_pad 4")
+    parser.add_argument("--threads", default="",
+                        help="comma-separated torch CPU thread counts, interleaved (default: torch's default); "
+                             "the derived numbers use the first")
     parser.add_argument("--json", metavar="FILE", help="also write the numbers to FILE")
+
+
+def with_threads(count: int, step):
+    """`step` run with `count` torch CPU threads."""
+    import torch
+
+    def threaded():
+        if torch.get_num_threads() != count:
+            torch.set_num_threads(count)
+        return step()
+    return threaded
 
 
 # -- collect: collection with env workers, and the training loop against the learner's bound ------

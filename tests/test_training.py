@@ -22,7 +22,7 @@ from mjland.agent.ddpg import DDPG
 from mjland.autopilot import Autopilot
 from mjland.sim.sensors import SENSOR_SIZE
 from mjland.tasks import STATE_SIZE
-from mjland.training import command, rundir, trainer, workers
+from mjland.training import command, rundir, trainer, validation, workers
 from mjland.training.settings import DEFAULT_STEPS, RunSettings
 from mjland.training.progress import Progress
 
@@ -32,8 +32,11 @@ SPEC_MIN, SPEC_MAX = np.array([-0.35] * 5 + [0.0]), np.array([0.35] * 5 + [1.0])
 
 
 def _settings(**overrides):
+    """A short run's settings; its validations fly in the learner's process (the validator process's
+    own tests say it gives the same)."""
     return RunSettings(**dict(dict(task="land_case1", agent="fast", steps=120, eval_every=60,
-                                   eval_episodes=1, checkpoint_every=60, perturb=False), **overrides))
+                                   eval_episodes=1, checkpoint_every=60, perturb=False, validation_process=False),
+                              **overrides))
 
 
 def _config(**overrides):
@@ -277,20 +280,20 @@ def test_the_run_picks_its_policy_by_the_validation_rule(tmp_path, monkeypatch):
     starts = []
 
     def scripted(env, agent, episodes):
-        env.task.reseed(trainer.VALIDATION_SEED)
+        env.task.reseed(validation.VALIDATION_SEED)
         env.reset()
         starts.append(env.task.start)
         s = next(scores)
         return {"eval/success_rate": s["rate"], "eval/lateral_error": s["lateral"], "eval/return": s["ret"],
                 "eval/paper_criterion_rate": s["rate"]}
-    monkeypatch.setattr(trainer, "validate", scripted)
+    monkeypatch.setattr(validation, "validate", scripted)
     run = _train(_settings(steps=150, eval_every=50), _config(), tmp_path / "run")
     chosen = ckpt.load_policy_file(str(tmp_path / "run" / "policy.pt"))
     last = ckpt.load_policy_file(str(tmp_path / "run" / "policy_last.pt"))
     assert chosen["evaluation"]["eval/lateral_error"] == 0.1 and chosen["step"] < run.step == last["step"]
     assert len(starts) == 3 and len(set(starts)) == 1 and starts[0] != mjland.tasks.CASE1   # perturbed, fixed
-    assert trainer.selection_score({"eval/success_rate": 0.5, "eval/lateral_error": None, "eval/return": 9.0}) < \
-        trainer.selection_score({"eval/success_rate": 0.5, "eval/lateral_error": 0.45, "eval/return": 0.0})
+    assert validation.selection_score({"eval/success_rate": 0.5, "eval/lateral_error": None, "eval/return": 9.0}) < \
+        validation.selection_score({"eval/success_rate": 0.5, "eval/lateral_error": 0.45, "eval/return": 0.0})
 
 
 def test_wall_budget_and_perturbed_training(tmp_path):
@@ -631,7 +634,8 @@ def test_a_resumed_run_shows_its_best_validation_until_its_next_one(monkeypatch)
     """The checkpoint keeps the best validation's selection score; the progress line of the resumed run
     shows it in a validation line's words, then each new validation as usual."""
     from mjland.training import progress as progress_module
-    from mjland.training.trainer import selection_score, selection_text
+    from mjland.training.trainer import selection_text
+    from mjland.training.validation import selection_score
     for scalars in ({"eval/success_rate": 0.9, "eval/lateral_error": 0.23, "eval/return": 106.9},
                     {"eval/success_rate": 0.0, "eval/lateral_error": None, "eval/return": -40.0}):
         assert selection_text(selection_score(scalars)) == progress_module.validation_text(scalars)
@@ -823,10 +827,13 @@ def test_a_run_with_random_looks_trains_in_new_looks_and_validates_in_the_same_o
     assert trained is not None and trained != looks.DEFAULT and looks.TRAINING.outside(trained) == []
     run.env.reset()
     assert run.env.task.look != trained   # a new draw each episode
-    first = trainer.validate(run.validation_env, run.agent, 2)
-    last_look = run.validation_env.task.look
-    assert trainer.validate(run.validation_env, run.agent, 2) == first
-    assert run.validation_env.task.look == last_look
+    validator = validation.Validator(validation.ValidatorSpec("land_case1", mjland.Weather(), "random", run.config,
+                                                              2, 1))
+    actor = run.agent.deployed_actor.state_dict()
+    first = validator.validate(actor)
+    last_look = validator.env.task.look
+    assert validator.validate(actor) == first
+    assert validator.env.task.look == last_look
     record = json.load(open(tmp_path / "run" / "flags.json"))
     assert record["settings"]["look"] == "random"
     spec = workers.WorkerSpec("land_case1", 3, mjland.Weather(), False, False, look="random")
@@ -840,3 +847,98 @@ def test_a_run_with_random_looks_trains_in_new_looks_and_validates_in_the_same_o
 def test_training_refuses_held_out_and_unknown_looks(look, message):
     with pytest.raises(ValueError, match=message):
         _settings(look=look)
+
+
+# -- validations in a process of their own (validation_process, the default) -------------------
+
+def _policy_file(logdir):
+    return ckpt.load_policy_file(os.path.join(logdir, "policy.pt"))
+
+
+def _same_policy_file(a, b):
+    assert (a["step"], a["evaluation"]) == (b["step"], b["evaluation"])
+    assert a["actor"].keys() == b["actor"].keys()
+    assert all(torch.equal(a["actor"][k], b["actor"][k]) for k in a["actor"])
+
+
+@pytest.mark.xdist_group("whole_run")
+def test_validations_in_their_own_process_give_the_in_process_ones(whole_run, tmp_path):
+    """The same validations to the bit (rows, chosen step, its scores and actor) and the same training."""
+    whole, whole_dir = whole_run
+    apart = _train(_settings(steps=160, validation_process=True), _config(), tmp_path / "apart")
+    assert apart.validations is None   # the validator process is closed at the end
+    assert (apart.step, apart.agent.updates) == (whole.step, whole.agent.updates)
+    assert all(torch.equal(x, y) for x, y in zip(_weights(apart), _weights(whole)))
+    assert len({row[0] for row in _logged(tmp_path / "apart") if row[2].startswith("eval/")}) >= 2
+    assert sorted(_logged(tmp_path / "apart")) == sorted(_logged(whole_dir))
+    _same_policy_file(_policy_file(tmp_path / "apart"), _policy_file(whole_dir))
+
+
+@pytest.mark.xdist_group("whole_run")
+@pytest.mark.parametrize("resumed_apart", [False, True], ids=["resumed_in_process", "resumed_apart"])
+def test_a_run_killed_with_a_validation_in_flight_resumes_to_the_uninterrupted_run(
+        whole_run, tmp_path, monkeypatch, resumed_apart):
+    """Its checkpoint holds a validation in flight whose rows were logged before the kill. The resumed
+    run (with or without a validator process: a resume may change it) flies it again, logs each row
+    once and trains and chooses what an uninterrupted run did."""
+    whole, whole_dir = whole_run
+    killed = str(tmp_path / "killed")
+    save, collect, in_flight_at_saves = trainer.Trainer.save, trainer.Trainer._collect_validations, []
+
+    def save_noting_in_flight(self, wall):
+        save(self, wall)
+        in_flight_at_saves.append(len(self.validations.in_flight()))
+
+    def hold_until_a_checkpoint_has_one_then_die(self, logger, wait=False):
+        if wait or any(in_flight_at_saves):
+            collect(self, logger, wait=True)
+            raise KeyboardInterrupt
+    monkeypatch.setattr(trainer.Trainer, "save", save_noting_in_flight)
+    monkeypatch.setattr(trainer.Trainer, "_collect_validations", hold_until_a_checkpoint_has_one_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        _train(_settings(steps=160, validation_process=True), _config(), killed)
+    monkeypatch.undo()
+    held = ckpt.load_checkpoint(os.path.join(killed, "checkpoint.pt"))
+    assert [sent["step"] for sent in held["validations"]] == [held["step"]]   # sent just before the checkpoint
+    assert {row[0] for row in _logged(killed) if row[2].startswith("eval/")} == {str(held["step"])}
+    resumed = _train(_settings(steps=160, validation_process=resumed_apart), _config(), killed, resume=True)
+    assert all(torch.equal(x, y) for x, y in zip(_weights(resumed), _weights(whole)))
+    rows = _logged(killed)
+    assert len(rows) == len(set(rows)) and sorted(rows) == sorted(_logged(whole_dir))
+    _same_policy_file(_policy_file(killed), _policy_file(whole_dir))
+
+
+def test_a_validator_that_fails_says_why():
+    spec = validation.ValidatorSpec("land_moon", mjland.Weather(), None, _config(), 1, 1)
+    validator = validation.ValidationProcess(spec)
+    try:
+        validator.send(validation.Validation(0, 0, 0.0, {}))
+        with pytest.raises(workers.WorkerError, match=r"validator failed:(.|\n)*land_moon"):
+            validator.collect(wait=True)
+    finally:
+        validator.close()
+
+
+def test_a_script_without_a_main_guard_starts_server_processes(tmp_path):
+    """A server process is a fresh interpreter: it does not run the caller's script again, so a
+    script that trains needs no `if __name__ == "__main__":`."""
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "import mjland\n"
+        "from mjland.training import workers\n"
+        "print('script ran')\n"
+        "spec = workers.WorkerSpec('land_case1', 3, mjland.Weather(), False, False)\n"
+        "server = workers.ServerProcess(workers._Episodes, spec, 'env worker 0')\n"
+        "server.send('begin')\n"
+        "print('started at', server.receive().timestep.observation['image'].shape)\n"
+        "server.close()\n")
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == ["script ran", "started at (128, 128, 1)"]
+
+
+def test_the_learner_and_the_validator_share_the_machines_threads():
+    cores = torch.get_num_threads()
+    assert trainer.default_threads(True) == max(1, cores // 2) and trainer.default_threads(False) == cores

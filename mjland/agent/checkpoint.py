@@ -66,14 +66,18 @@ def load_checkpoint(path: str) -> dict:
     return _load(path, CHECKPOINT_FORMAT, CHECKPOINT_KEYS)
 
 
-def save_policy(path: str, agent, task: str, step: int = None, evaluation: dict = None) -> None:
+def save_policy(path: str, agent, task: str, step: int = None, evaluation: dict = None, actor: dict = None) -> None:
     """Writes the deployed actor (the weight average when the agent keeps one) and what is needed to
     rebuild it (a few hundred KB), with the env step it was taken at and the evaluation that chose
-    it, when given."""
+    it, when given.
+
+    Args:
+      actor: the weights to write, a copy of the deployed actor's taken earlier (default: its weights now).
+    """
+    actor = agent.deployed_actor.state_dict() if actor is None else actor
     atomic_torch_save(dict(format=POLICY_FORMAT, task=task, config=dataclasses.asdict(agent.config),
-                           step=step, evaluation=evaluation,
-                           minimum=agent.minimum, maximum=agent.maximum,
-                           actor={k: v.cpu() for k, v in agent.deployed_actor.state_dict().items()}), path)
+                           step=step, evaluation=evaluation, minimum=agent.minimum, maximum=agent.maximum,
+                           actor={k: v.cpu() for k, v in actor.items()}), path)
 
 
 def check_action_bounds(path: str, policy: dict, minimum, maximum) -> None:

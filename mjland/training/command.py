@@ -32,8 +32,9 @@ def define_flags(flag_values=flags.FLAGS) -> None:
     flags.DEFINE_integer("seed", defaults.seed, "Seed of everything: networks, noise, replay sampling, env draws.",
                          **define)
     flags.DEFINE_enum("device", defaults.device, ["auto", "cpu", "cuda"], "auto: CUDA when present.", **define)
-    flags.DEFINE_integer("threads", defaults.threads, "torch CPU threads (0: torch's default). A resume must use "
-                         "the same count to stay exact.", lower_bound=0, **define)
+    flags.DEFINE_integer("threads", defaults.threads, "torch CPU threads of the learner and of the validator (0: "
+                         "the machine's, halved with --validation_process). A resume must use the same count to "
+                         "stay exact.", lower_bound=0, **define)
     flags.DEFINE_string("logdir", None, "Run directory (default runs/<task>-<agent>-seed<seed>).", **define)
     flags.DEFINE_bool("resume", False, "Continue the run in --logdir from its last checkpoint.", **define)
     flags.DEFINE_integer("eval_every", defaults.eval_every, "Env steps between validations.", lower_bound=1, **define)
@@ -48,6 +49,10 @@ def define_flags(flag_values=flags.FLAGS) -> None:
     flags.DEFINE_integer("num_envs", defaults.num_envs, "Env worker processes flying the training episodes (1: the "
                          "env in the learner's process). A run is reproducible for a given N; a resume must use "
                          "the same N.", lower_bound=1, **define)
+    flags.DEFINE_bool("validation_process", defaults.validation_process, "Fly the validations in a process of "
+                      "their own while training goes on (the same validations; each process then takes half "
+                      "the threads): for a GPU learner, or a CPU whose updates gain nothing from a second "
+                      "thread (docs/speed.md).", **define)
     cli.define_weather_flags(fraction=True, flag_values=flag_values)
     flags.DEFINE_string("look", None, "What the camera sees in training and validation: random (a new sun, sky, "
                         "grass, runway and camera each episode) or a parameterised look such as gain=0.7 "
@@ -105,7 +110,8 @@ def settings_from_flags(values=flags.FLAGS, base: RunSettings = None) -> RunSett
                   checkpoint_every=values.checkpoint_every,
                   assumed_turbulence=parse_turbulence(values.assumed_turbulence),
                   wall_budget_s=values.wall_budget_s, perturb=values.perturb, init_policy=values.init_policy,
-                  resume_files=values.resume_files, num_envs=values.num_envs, look=values.look)
+                  resume_files=values.resume_files, num_envs=values.num_envs, look=values.look,
+                  validation_process=values.validation_process)
     given = {name: value for name, value in parsed.items() if not values[name].using_default_value}
     return dataclasses.replace(base, weather=cli.weather_from_flags(values, base.weather), **given)
 

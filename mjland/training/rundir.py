@@ -160,14 +160,17 @@ class Logger:
       run: the `RunDirectory`.
       resumed_step: for a resumed run, the env step of the checkpoint it continues from: what a kill
         logged after that checkpoint is dropped, as the resumed run logs those steps again.
+      revalidated_steps: the env steps of the validations the resumed run flies again (in flight at
+        its checkpoint): their `eval/` rows are dropped too. TensorBoard, which can only drop events
+        past a step, may show such a validation twice.
     """
 
-    def __init__(self, run: RunDirectory, resumed_step: int = None):
+    def __init__(self, run: RunDirectory, resumed_step: int = None, revalidated_steps=()):
         from torch.utils.tensorboard import SummaryWriter
         path = run.file(METRICS)
         new = not os.path.exists(path)
         if not new and resumed_step is not None:
-            _drop_rows_after(path, resumed_step)
+            _drop_rows_after(path, resumed_step, set(revalidated_steps))
         self._file = open(path, "a", newline="")
         self._csv = csv.writer(self._file)
         if new:
@@ -187,11 +190,13 @@ class Logger:
         self._tb.close()
 
 
-def _drop_rows_after(path: str, step: int) -> None:
-    """Rewrites metrics.csv without its rows after env step `step`, atomically."""
+def _drop_rows_after(path: str, step: int, revalidated_steps: set) -> None:
+    """Rewrites metrics.csv without its rows after env step `step` and the validation rows at
+    `revalidated_steps`, atomically."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
-    kept = rows[:1] + [row for row in rows[1:] if row and int(row[0]) <= step]
+    kept = rows[:1] + [row for row in rows[1:] if row and int(row[0]) <= step
+                       and not (int(row[0]) in revalidated_steps and row[3].startswith("eval/"))]
     with atomic_write(path, "w") as f:
         csv.writer(f).writerows(kept)
 

@@ -30,7 +30,8 @@ class RunSettings:
         `DEFAULT_STEPS`.
       seed: seeds the networks, noise, replay sampling and the training env's draws.
       device: auto (CUDA when present), cpu or cuda.
-      threads: torch's CPU threads (0: torch's default for this machine).
+      threads: torch's CPU threads of the learner and of the validator (0: the machine's, halved with
+        `validation_process`, at least one).
       eval_every, eval_episodes: env steps between validations, and their episodes.
       checkpoint_every: env steps between checkpoints.
       weather: the `Weather` of training and validation episodes.
@@ -46,6 +47,10 @@ class RunSettings:
         scene as it is; 'random', a new `mjland.sim.looks.TRAINING` draw each episode (validation's from
         its own fixed seed); or a parameterised look such as 'gain=0.7'. Held-out looks are refused: they
         are for testing what training never saw.
+      validation_process: fly the validations in a process of their own while training goes on (the
+        same validations; `mjland.training.validation`), instead of in the learner's process between
+        episodes: for a GPU learner, or a CPU whose updates gain nothing from a second thread
+        (`python -m mjland.bench train --threads 1,2`).
     """
     task: str = "land_case1"
     agent: str = "recipe"
@@ -64,6 +69,7 @@ class RunSettings:
     resume_files: bool = True
     num_envs: int = 1
     look: str = None
+    validation_process: bool = False
 
     def __post_init__(self):
         if self.task not in mjland.TASKS:

@@ -4,11 +4,11 @@
     train(RunSettings(task="land_case1", seed=2), preset("recipe"), "runs/case1-seed2")
 
 **The run picks its own policy.** Every `eval_every` env steps the actor flies `eval_episodes`
-noise-free episodes from the same validation starts: seed `VALIDATION_SEED` (never a training seed
-the defaults use, nor the report's seed 100), perturbed around the case's own start in the paper cases,
-random in `land_random`, in the run's weather. `policy.pt` is the actor of the best validation by
-the rule fixed here: most landings, then the smallest mean lateral error at touchdown, then the highest
-return. `policy_last.pt` is the actor when the run ends.
+noise-free episodes from the same validation starts (`mjland.training.validation`), in the learner's
+process or, with `validation_process`, in a process of their own while training goes on. `policy.pt` is the actor of the best validation by the rule
+fixed there (`selection_score`): most landings, then the smallest mean lateral error at touchdown,
+then the highest return. `policy_last.pt` is the actor when the run ends. A checkpoint keeps the actors of
+the validations in flight; a run resumed from it flies them again.
 
 **Resume is exact** (same weights, metrics and validations as an uninterrupted run) on the same
 machine class with the same torch thread count: `threads` is a run setting, and a resume with
@@ -21,8 +21,8 @@ round's N env steps call for (one per `update_every`, as with one env) are made 
 step. Each worker's episode enters the replay whole when it ends. A run is the same for a given seed
 and N, and its resume is exact too: the checkpoint keeps each unfinished episode's start and actions,
 and the resumed run flies them again. A resume with another N is refused. The warm start
-(demonstrations, DAgger rounds) and the validations fly in the learner's process. With N = 1 the env
-is in the learner's process.
+(demonstrations, DAgger rounds) flies in the learner's process. With N = 1 the env is in the learner's
+process.
 """
 
 import dataclasses
@@ -42,15 +42,15 @@ from mjland.agent.history import History
 from mjland.agent.networks import SensorScale, widen_for_sensors, widen_frame_stack
 from mjland.agent.noise import OrnsteinUhlenbeck
 from mjland.autopilot import Autopilot
-from mjland.evaluate import fly, summarise
 from mjland.sim.sensors import SENSOR_SIZE
 from mjland.tasks import PERTURBATION, STATE_SIZE
-from mjland.training import rundir, workers
+from mjland.training import rundir, validation, workers
 from mjland.training.progress import Progress, validation_text
 from mjland.training.settings import RunSettings
+from mjland.training.validation import selection_score
 
-VALIDATION_SEED = 10_000
-RESUMABLE_CHANGES = {"steps", "device", "wall_budget_s"}   # settings a resumed run may change
+# Settings a resumed run may change (where its validations fly does not change what they give).
+RESUMABLE_CHANGES = {"steps", "device", "wall_budget_s", "validation_process"}
 EPISODE_STEPS_ESTIMATE = 200   # a landing's control steps, for the disk estimate (case 1: 140, 5.6 s at 25 Hz)
 
 
@@ -109,10 +109,11 @@ class Trainer:
         self.env = mjland.load(settings.task, seed=settings.seed, state=True, weather=settings.weather,
                                perturbation=PERTURBATION if settings.perturb else None, look=settings.look,
                                sensors=config.actor_sensors)
-        # Validation: the same starts (and looks) every time, perturbed in the paper cases (random in land_random).
-        self.validation_env = mjland.load(settings.task, seed=VALIDATION_SEED, weather=settings.weather,
-                                          perturbation=None if settings.task == "land_random" else PERTURBATION,
-                                          look=settings.look, sensors=config.actor_sensors)
+        # Before the learner's agent: building the in-process validator's agent seeds torch.
+        spec = validation.ValidatorSpec(settings.task, settings.weather, settings.look, config,
+                                        settings.eval_episodes, settings.threads)
+        self.validations = (validation.ValidationProcess(spec) if settings.validation_process   # built during the warm start
+                            else validation.InProcessValidations(spec, progress.pause))
         self.agent = DDPG(config, self.env.action_spec(), STATE_SIZE, device=settings.resolved_device,
                           seed=settings.seed)
         self.rng = np.random.default_rng(settings.seed)
@@ -125,6 +126,8 @@ class Trainer:
         self.replay_file = None
         self.best_validation = None   # the selection score of the best validation so far
         self.checkpoint_step = None   # env step of the last checkpoint written or resumed from
+        self.checkpoint_in_flight = False   # whether it holds validations in flight
+        self.owed_validations = []   # validations a resumed run flies again (in flight at its checkpoint)
         self.recent = []   # (return, landed) of recent training episodes
         widths = replay_widths(config, len(self.agent.minimum))
         self.replay = ImageReplay(config.replay_capacity, **widths)
@@ -150,10 +153,11 @@ class Trainer:
         return lanes, workers.EnvWorkers(specs)
 
     def close(self) -> None:
-        """Stops the env workers (num_envs > 1)."""
-        if self.workers is not None:
-            self.workers.close()
-            self.workers = None
+        """Stops the env workers (num_envs > 1) and the validator process."""
+        for name in ("workers", "validations"):
+            if getattr(self, name) is not None:
+                getattr(self, name).close()
+                setattr(self, name, None)
 
     # -- persistence -------------------------------------------------------------------
     def load_actor(self, path: str) -> None:
@@ -182,8 +186,11 @@ class Trainer:
             config=dataclasses.asdict(self.config))
         if self.lanes is not None:   # what re-flies the workers' unfinished episodes
             state["workers"] = dict(lanes=[lane.state() for lane in self.lanes], owed_updates=self.owed_updates)
+        in_flight = self.validations.in_flight()
+        if in_flight:   # what a resumed run flies again
+            state["validations"] = [dataclasses.asdict(sent) for sent in in_flight]
         ckpt.atomic_torch_save(state, self.run.file(rundir.CHECKPOINT))
-        self.checkpoint_step = self.step
+        self.checkpoint_step, self.checkpoint_in_flight = self.step, bool(in_flight)
         if old and old != self.replay_file:
             os.remove(self.run.file(old))
 
@@ -217,6 +224,7 @@ class Trainer:
         self.step, self.episodes, self.wall_offset = state["step"], state["episodes"], state["wall"]
         self.recent = [tuple(item) for item in state["recent"]]
         self.best_validation = None if state["best_validation"] is None else tuple(state["best_validation"])
+        self.owed_validations = [validation.Validation(**sent) for sent in state.get("validations", [])]
         self.checkpoint_step = self.step
         self.started = time.time() - self.wall_offset
 
@@ -326,11 +334,15 @@ class Trainer:
 
     def loop(self, logger) -> None:
         demo_batch = self.config.batch_size // 4 if self.demos is not None else 0
+        for owed in self.owed_validations:
+            self._fly_validation(logger, owed)
+        self.owed_validations = []
         if self.workers is None:
             self._in_process_loop(logger, demo_batch)
         else:
             self._worker_loop(logger, demo_batch)
-        if self.replay_file != f"replay-{self.step}.npz":   # not saved at this step already
+        self._collect_validations(logger, wait=True)
+        if self.replay_file != f"replay-{self.step}.npz" or self.checkpoint_in_flight:   # not saved as it ends
             self.save(self.wall())
 
     def _in_process_loop(self, logger, demo_batch: int) -> None:
@@ -352,6 +364,7 @@ class Trainer:
         """Validates and checkpoints when due after episodes ended; returns whether the wall budget is spent."""
         settings = self.settings
         out_of_time = settings.wall_budget_s is not None and wall >= settings.wall_budget_s
+        self._collect_validations(logger)
         if self.step >= self.next_eval or self.step >= settings.steps or out_of_time:
             self._validate(logger, wall)
             self.next_eval = (self.step // settings.eval_every + 1) * settings.eval_every
@@ -416,16 +429,31 @@ class Trainer:
             self.owed_updates -= 1
 
     def _validate(self, logger, wall: float) -> None:
-        with self.progress.pause():
-            scalars = validate(self.validation_env, self.agent, self.settings.eval_episodes)
-        logger.log(self.step, self.agent.updates, wall, scalars)
-        score = selection_score(scalars)
+        """A validation of the actor as it is now."""
+        actor = {k: v.detach().cpu().clone() for k, v in self.agent.deployed_actor.state_dict().items()}
+        self._fly_validation(logger, validation.Validation(self.step, self.agent.updates, wall, actor))
+
+    def _fly_validation(self, logger, sent: validation.Validation) -> None:
+        """Sends `sent` to be flown and records what has been flown so far (in the learner's process:
+        `sent` itself)."""
+        self.validations.send(sent)
+        self._collect_validations(logger)
+
+    def _collect_validations(self, logger, wait: bool = False) -> None:
+        """Records the validations flown so far (every one sent, with `wait`)."""
+        for done in self.validations.collect(wait):
+            self._record_validation(logger, done)
+
+    def _record_validation(self, logger, done: validation.Validation) -> None:
+        """Logs a flown validation; its actor becomes policy.pt when it is the best so far."""
+        logger.log(done.step, done.updates, done.wall, done.scalars)
+        score = selection_score(done.scalars)
         best = self.best_validation is None or score > self.best_validation
         if best:
             self.best_validation = score
-            ckpt.save_policy(self.run.file(rundir.RESULT), self.agent, self.settings.task, step=self.step,
-                             evaluation=scalars)
-        self.progress.validation(self.step, wall, scalars, best)
+            ckpt.save_policy(self.run.file(rundir.RESULT), self.agent, self.settings.task, step=done.step,
+                             evaluation=done.scalars, actor=done.actor)
+        self.progress.validation(done.step, done.wall, done.scalars, best)
 
     def _update(self, logger, demo_batch) -> None:
         config = self.config
@@ -445,31 +473,6 @@ class Trainer:
         if bad:
             raise TrainingDiverged(f"non-finite {', '.join(bad)} at env step {self.step}, update "
                                    f"{self.agent.updates}: {bad}; {self._checkpoint_note()}")
-
-
-def validate(env, agent, episodes: int) -> dict:
-    """Noise-free episodes from the validation starts (`env` reseeded first): mean return, success
-    rates and mean touchdown metrics, as logged scalars."""
-    env.task.reseed(VALIDATION_SEED)
-    history = History.of(agent.config)
-
-    def policy(timestep):
-        images, sensors = history(timestep)
-        return agent.act(images, explore=False, sensors=sensors)
-    results = [fly(env, policy) for _ in range(episodes)]
-    summary = summarise([outcome for outcome, _ in results], [total for _, total in results])
-    scalars = {"eval/return": summary["return_mean"], "eval/success_rate": summary["success_rate"],
-               "eval/paper_criterion_rate": summary["paper_criterion_rate"]}
-    for key in ("final_height", "lateral_error", "heading_error_deg", "sink_rate", "touchdown_x"):
-        scalars[f"eval/{key}"] = summary[key]["mean"] if summary[key] else None
-    return scalars
-
-
-def selection_score(scalars: dict) -> tuple:
-    """The rule that picks a run's policy: most landings, then the smallest mean lateral error at
-    touchdown (none counts as the worst), then the highest return."""
-    lateral = scalars["eval/lateral_error"]
-    return (scalars["eval/success_rate"], -math.inf if lateral is None else -lateral, scalars["eval/return"])
 
 
 def selection_text(score: tuple) -> str:
@@ -533,6 +536,11 @@ def check_resume(saved: dict, settings: RunSettings, config: Config, path: str) 
                          + differences({k: before.get(k) for k in changed}, {k: now.get(k) for k in changed}))
 
 
+def default_threads(validation_process: bool) -> int:
+    """torch's thread count for this machine, halved when a validator shares it (at least one)."""
+    return max(1, torch.get_num_threads() // 2) if validation_process else torch.get_num_threads()
+
+
 def train(settings: RunSettings, config: Config, logdir: str, resume: bool = False, progress: Progress = None):
     """Runs (or resumes) training in `logdir`; returns the Trainer.
 
@@ -544,7 +552,7 @@ def train(settings: RunSettings, config: Config, logdir: str, resume: bool = Fal
     if settings.init_policy and not resume:
         read_init_policy(settings.init_policy, config)   # a bad file is refused before the run directory exists
     progress = progress or Progress(settings.steps, wall_budget_s=settings.wall_budget_s)
-    threads = settings.threads or torch.get_num_threads()
+    threads = settings.threads or default_threads(settings.validation_process)
     settings = dataclasses.replace(settings, threads=threads)
     torch.set_num_threads(threads)
     run = rundir.RunDirectory(logdir)
@@ -575,7 +583,8 @@ def train(settings: RunSettings, config: Config, logdir: str, resume: bool = Fal
                          + (f", {settings.num_envs} env workers; " if settings.num_envs > 1 else "; ")
                          + f"{logdir} will hold about {gigabytes(expected_size_bytes(settings, config, trainer.agent))}"
                          + ("" if settings.resume_files else " (--noresume_files: not resumable)"))
-        logger = rundir.Logger(run, resumed_step=trainer.step if resume else None)
+        logger = rundir.Logger(run, resumed_step=trainer.step if resume else None,
+                               revalidated_steps=[owed.step for owed in trainer.owed_validations])
         try:
             progress.start(trainer.step, trainer.agent.updates)
             trainer.warm_start(logger)

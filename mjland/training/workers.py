@@ -1,6 +1,6 @@
 """Environment workers: the training env stepped in N processes, feeding one learner (`--num_envs N`).
 
-Each worker is a `multiprocessing` spawn-context process with its own environment (and so its own
+Each worker is a `ServerProcess` (a fresh interpreter) with its own environment (and so its own
 renderer) and, with `expert_labels`, its own autopilot: DAgger's labels are made where the state is.
 The learner sends one action per worker, the workers step at once, and each returns its timestep
 (image, state, reward, discount), the autopilot's label for the new state and, at an episode's end,
@@ -19,8 +19,13 @@ frames, labels, env and autopilot state (the simulation is deterministic), and s
 """
 
 import dataclasses
-import multiprocessing
+import os
+import pickle
+import socket
+import subprocess
+import sys
 import traceback
+from multiprocessing.connection import Connection
 
 import numpy as np
 
@@ -122,24 +127,117 @@ class _Episodes:
         return start, steps
 
 
-def _serve(connection, spec: WorkerSpec) -> None:
-    """A worker process: answers (command, argument) messages with ("ok", reply) or ("error", traceback)."""
+def _send(connection, message) -> None:
+    """Plain pickles: multiprocessing's own would pass tensors by shared memory, which needs a
+    `multiprocessing` child."""
+    connection.send_bytes(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _receive(connection):
+    return pickle.loads(connection.recv_bytes())
+
+
+def _serve(connection, server_class, spec) -> None:
+    """A server process: builds `server_class(spec)`, then answers (command, argument) messages with
+    ("ok", reply) or ("error", traceback)."""
     try:
-        episodes = _Episodes(spec)
+        server = server_class(spec)
         while True:
-            command, argument = connection.recv()
+            command, argument = _receive(connection)
             if command == "close":
                 break
             try:
-                connection.send(("ok", getattr(episodes, command)(*argument)))
-            except Exception:   # the learner raises it with the worker's traceback
-                connection.send(("error", traceback.format_exc()))
+                _send(connection, ("ok", getattr(server, command)(*argument)))
+            except Exception:   # the learner raises it with the server's traceback
+                _send(connection, ("error", traceback.format_exc()))
     except (EOFError, KeyboardInterrupt):   # the learner is gone or interrupted
         pass
-    except Exception:   # building the env failed: the reply to the first command says why
-        connection.send(("error", traceback.format_exc()))
+    except Exception:   # building the server failed: the reply to the first command says why
+        _send(connection, ("error", traceback.format_exc()))
     finally:
         connection.close()
+
+
+def serve_socket() -> None:
+    """The main of a `ServerProcess`: the socket's descriptor is its argument, (server class, spec) the
+    first message."""
+    connection = Connection(int(sys.argv[1]))
+    try:
+        server_class, spec = _receive(connection)
+    except (EOFError, KeyboardInterrupt):
+        return
+    _serve(connection, server_class, spec)
+
+
+class ServerProcess:
+    """One process of a fresh interpreter serving the methods of `server_class(spec)` over a socket.
+
+    A fresh interpreter (not `multiprocessing`'s spawn) never imports the caller's main module again,
+    so a script that trains needs no `if __name__ == "__main__":` guard. It finds the packages the
+    caller's `sys.path` finds.
+
+    Args:
+      server_class: built in the process from `spec` (both picklable).
+      spec: its argument.
+      name: what errors call the process (e.g. "env worker 0").
+    """
+
+    def __init__(self, server_class, spec, name: str):
+        self.name = name
+        ours, theirs = socket.socketpair()
+        self._connection = Connection(ours.detach())
+        child = theirs.detach()
+        try:
+            self._process = subprocess.Popen(
+                [sys.executable, "-c", "from mjland.training.workers import serve_socket; serve_socket()",
+                 str(child)], pass_fds=(child,),
+                env=dict(os.environ, PYTHONPATH=os.pathsep.join(path for path in sys.path if path)))
+        finally:
+            os.close(child)
+        _send(self._connection, (server_class, spec))
+
+    def send(self, command: str, argument: tuple = ()) -> None:
+        """Asks for `command(*argument)`; `receive` returns the reply."""
+        _send(self._connection, (command, argument))
+
+    def ready(self) -> bool:
+        """Whether a reply is waiting (`receive` would not block)."""
+        return self._connection.poll()
+
+    def receive(self):
+        """The next reply; WorkerError for an error or a dead process."""
+        try:
+            status, reply = _receive(self._connection)
+        except (EOFError, ConnectionResetError):
+            try:
+                code = self._process.wait(1.0)
+            except subprocess.TimeoutExpired:
+                code = None
+            raise WorkerError(f"{self.name} (PID {self._process.pid}) exited without replying "
+                              f"(exit code {code})") from None
+        if status == "error":
+            raise WorkerError(f"{self.name} failed:\n{reply}")
+        return reply
+
+    def ask_to_close(self) -> None:
+        try:
+            _send(self._connection, ("close", ()))
+        except (BrokenPipeError, OSError):
+            pass
+
+    def join(self) -> None:
+        """Waits for the process to end after `ask_to_close` (a stuck one is terminated after a few seconds)."""
+        try:
+            self._process.wait(5.0)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+        self._connection.close()
+
+    def close(self) -> None:
+        """Stops the process."""
+        self.ask_to_close()
+        self.join()
 
 
 class EnvWorkers:
@@ -150,22 +248,14 @@ class EnvWorkers:
     """
 
     def __init__(self, specs):
-        context = multiprocessing.get_context("spawn")
-        self._connections, self._processes = [], []
-        for index, spec in enumerate(specs):
-            ours, theirs = context.Pipe()
-            process = context.Process(target=_serve, args=(theirs, spec), name=f"mjland-env-{index}", daemon=True)
-            process.start()
-            theirs.close()
-            self._connections.append(ours)
-            self._processes.append(process)
+        self._servers = [ServerProcess(_Episodes, spec, f"env worker {index}") for index, spec in enumerate(specs)]
 
     def __len__(self):
-        return len(self._processes)
+        return len(self._servers)
 
     def _call_all(self, command: str, arguments) -> list:
-        for connection, argument in zip(self._connections, arguments):
-            connection.send((command, argument))
+        for server, argument in zip(self._servers, arguments):
+            server.send(command, argument)
         return self.receive()
 
     def begin(self) -> list:
@@ -178,38 +268,19 @@ class EnvWorkers:
 
     def send_actions(self, actions) -> None:
         """Worker i steps with `actions[i]`; `receive` collects the `Step`s."""
-        for connection, action in zip(self._connections, actions):
-            connection.send(("step", (action,)))
+        for server, action in zip(self._servers, actions):
+            server.send("step", (action,))
 
     def receive(self) -> list:
         """The replies of every worker, in worker order; WorkerError for an error or a dead worker."""
-        replies = []
-        for index, connection in enumerate(self._connections):
-            try:
-                status, reply = connection.recv()
-            except EOFError:
-                process = self._processes[index]
-                process.join(1.0)
-                raise WorkerError(f"env worker {index} (PID {process.pid}) exited without replying "
-                                  f"(exit code {process.exitcode})") from None
-            if status == "error":
-                raise WorkerError(f"env worker {index} failed:\n{reply}")
-            replies.append(reply)
-        return replies
+        return [server.receive() for server in self._servers]
 
     def close(self) -> None:
         """Stops every worker (a stuck one is terminated after a few seconds)."""
-        for connection in self._connections:
-            try:
-                connection.send(("close", ()))
-            except (BrokenPipeError, OSError):
-                pass
-        for process, connection in zip(self._processes, self._connections):
-            process.join(5.0)
-            if process.is_alive():
-                process.terminate()
-                process.join()
-            connection.close()
+        for server in self._servers:
+            server.ask_to_close()
+        for server in self._servers:
+            server.join()
 
 
 class Episode:
