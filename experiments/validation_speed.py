@@ -10,7 +10,8 @@ and all the threads in each process. Started from
 `--init_policy`, the validations fly whole landings as late in a run, not the short crashes of a
 fresh actor. Printed, and written to `<out>/validation_speed.md`: each run's wall-clock from start to
 end (the warm start included, which is the same in both) and its env steps per second of wall-clock
-from its first training episode at or past `--from_step` to its last (validations included).
+from its first training episode at or past `--from_step` to its last (validations included); and,
+for a run with the first run's threads, whether it logged the same rows and ended with the same actor.
 Run it on an otherwise idle machine: the two runs are compared with each other.
 """
 
@@ -21,6 +22,7 @@ import time
 
 from absl import app, flags
 
+from mjland.agent.checkpoint import load_policy_file
 from mjland.agent.config import preset
 from mjland.bench import markdown_table
 from mjland.files import atomic_write
@@ -57,6 +59,20 @@ def training_rate(logdir: str, from_step: int) -> float:
 VARIANTS = (("in_process", False, 0), ("validator", True, 0), ("validator_all_threads", True, "all"))
 
 
+def logged(logdir: str) -> list:
+    """metrics.csv's rows without the wall-clock and the rates, sorted (a validator's rows come later)."""
+    with open(os.path.join(logdir, rundir.METRICS), newline="") as f:
+        return sorted((row["step"], row["updates"], row["name"], row["value"]) for row in csv.DictReader(f)
+                      if not row["name"].endswith("_per_s"))
+
+
+def same_run(logdir: str, other: str) -> bool:
+    """Whether two runs logged the same rows and ended with the same actor, to the bit."""
+    import torch
+    actors = [load_policy_file(os.path.join(path, rundir.LAST))["actor"] for path in (logdir, other)]
+    return logged(logdir) == logged(other) and all(torch.equal(actors[0][k], actors[1][k]) for k in actors[0])
+
+
 def measure(out: str, settings: RunSettings) -> list:
     """Trains the run in each of `VARIANTS`, one after the other; one row per run."""
     import torch
@@ -67,18 +83,24 @@ def measure(out: str, settings: RunSettings) -> list:
         started = time.perf_counter()
         run = train(dataclasses.replace(settings, validation_process=apart, threads=threads), preset(settings.agent),
                     logdir, progress=Progress(settings.steps))
-        rows.append(dict(validations="validator process" if apart else "learner's process",
+        rows.append(dict(validations="validator process" if apart else "learner's process", logdir=logdir,
                          threads=run.settings.threads, wall_s=time.perf_counter() - started,
-                         rate=training_rate(logdir, FLAGS.from_step)))
+                         rate=training_rate(logdir, FLAGS.from_step), rows=len(logged(logdir))))
+    for row in rows[1:]:   # the same threads train the same run, wherever the validations fly
+        if row["threads"] == rows[0]["threads"]:
+            row["same"] = same_run(row["logdir"], rows[0]["logdir"])
     return rows
 
 
 def report(rows: list, settings: RunSettings) -> str:
     base = rows[0]
-    table = markdown_table(["validations fly in", "torch threads per process", "wall-clock (s)", "env steps/s past --from_step",
-                            "rate / learner's process"],
+    same = {None: "-", True: "yes", False: "no"}
+    table = markdown_table(["validations fly in", "torch threads per process", "wall-clock (s)",
+                            "env steps/s past --from_step", "rate / learner's process",
+                            "metrics rows and last actor = the first run's"],
                            [[r["validations"], r["threads"], f"{r['wall_s']:.0f}", f"{r['rate']:.1f}",
-                             f"{r['rate'] / base['rate']:.2f}"] for r in rows])
+                             f"{r['rate'] / base['rate']:.2f}", f"{same[r.get('same')]} ({r['rows']} rows)"]
+                            for r in rows])
     return (f"`{settings.task}` seed {settings.seed}, {settings.steps} env steps from "
             f"`{settings.init_policy or 'scratch'}`, rate from env step {FLAGS.from_step}:\n\n{table}\n")
 

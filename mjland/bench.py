@@ -560,7 +560,8 @@ def run_train(args) -> int:
             for name, config in configs.items():
                 for count in thread_counts:
                     key = runner_name(device, f"update {name} b{batch_size}", count)
-                    runners[key] = with_threads(count, make_update(agents[name], config, batch_size, replay, demos, rng))
+                    update = make_update(agents[name], config, batch_size, replay, demos, rng)
+                    runners[key] = with_threads(count, update)
                     keys[key] = dict(device=device, measurement="updates", preset=name, batch_size=batch_size,
                                      threads=count)
         for i, name in enumerate(configs):
@@ -595,8 +596,8 @@ def run_train(args) -> int:
     if len(thread_counts) > 1:
         for device in devices:
             for name, config in configs.items():
-                first, *others = (results[runner_name(device, f"update {name} b{config.batch_size}", count)]["ms_per_step"]
-                                  for count in thread_counts)
+                first, *others = (results[runner_name(device, f"update {name} b{config.batch_size}", count)]
+                                  ["ms_per_step"] for count in thread_counts)
                 print(f"{name} update (batch {config.batch_size}, {device}): "
                       + ", ".join(f"{count} threads {ms / first:.2f}x the ms of {thread_counts[0]}"
                                   for count, ms in zip(thread_counts[1:], others)))

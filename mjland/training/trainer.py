@@ -5,10 +5,11 @@
 
 **The run picks its own policy.** Every `eval_every` env steps the actor flies `eval_episodes`
 noise-free episodes from the same validation starts (`mjland.training.validation`), in the learner's
-process or, with `validation_process`, in a process of their own while training goes on. `policy.pt` is the actor of the best validation by the rule
-fixed there (`selection_score`): most landings, then the smallest mean lateral error at touchdown,
-then the highest return. `policy_last.pt` is the actor when the run ends. A checkpoint keeps the actors of
-the validations in flight; a run resumed from it flies them again.
+process or, with `validation_process`, in a process of their own while training goes on. `policy.pt`
+is the actor of the best validation by the rule fixed there (`selection_score`): most landings, then
+the smallest mean lateral error at touchdown, then the highest return. `policy_last.pt` is the actor
+when the run ends. A checkpoint keeps the actors of the validations in flight; a run resumed from it
+flies them again.
 
 **Resume is exact** (same weights, metrics and validations as an uninterrupted run) on the same
 machine class with the same torch thread count: `threads` is a run setting, and a resume with
@@ -109,10 +110,11 @@ class Trainer:
         self.env = mjland.load(settings.task, seed=settings.seed, state=True, weather=settings.weather,
                                perturbation=PERTURBATION if settings.perturb else None, look=settings.look,
                                sensors=config.actor_sensors)
-        # Before the learner's agent: building the in-process validator's agent seeds torch.
+        # Before the learner's agent: building the in-process validator's agent seeds torch. A validator
+        # process builds its own while the warm start runs.
         spec = validation.ValidatorSpec(settings.task, settings.weather, settings.look, config,
                                         settings.eval_episodes, settings.threads)
-        self.validations = (validation.ValidationProcess(spec) if settings.validation_process   # built during the warm start
+        self.validations = (validation.ValidationProcess(spec) if settings.validation_process
                             else validation.InProcessValidations(spec, progress.pause))
         self.agent = DDPG(config, self.env.action_spec(), STATE_SIZE, device=settings.resolved_device,
                           seed=settings.seed)
