@@ -1,18 +1,17 @@
-"""What flying the validations in a process of their own buys: the same run twice, one after the other.
+"""What flying the validations in a process of their own buys: the same run three times, one after the other.
 
     python -m experiments.validation_speed --out runs/validation-speed [--task land_case2] [--seed 0] \\
         [--steps 15000] [--init_policy policies/land_case2.pt] [--from_step 5000]
 
 The run of `--task`/`--seed` (the default `recipe` preset, `--steps` env steps, no resume files),
 first with its validations in the learner's process (`validation_process` off, torch's default
-threads), then with the default validator process (half the threads each), then with the validator
-and all the threads in each process. Started from
-`--init_policy`, the validations fly whole landings as late in a run, not the short crashes of a
-fresh actor. Printed, and written to `<out>/validation_speed.md`: each run's wall-clock from start to
-end (the warm start included, which is the same in both) and its env steps per second of wall-clock
+threads), then with the default validator process (half the threads each), then with the validator and all
+the threads in each process. Started from `--init_policy`, the validations fly whole landings as late
+in a run, not the short crashes of a fresh actor. Printed, and written to `<out>/validation_speed.md`: each run's wall-clock from start to
+end (the warm start included, the same in each) and its env steps per second of wall-clock
 from its first training episode at or past `--from_step` to its last (validations included); and,
 for a run with the first run's threads, whether it logged the same rows and ended with the same actor.
-Run it on an otherwise idle machine: the two runs are compared with each other.
+Run it on an otherwise idle machine: the runs are compared with each other.
 """
 
 import csv
@@ -34,11 +33,11 @@ FLAGS = flags.FLAGS
 
 
 def define_flags() -> None:
-    flags.DEFINE_string("out", None, "Directory of the two runs and the report.", required=True)
+    flags.DEFINE_string("out", None, "Directory of the runs and the report.", required=True)
     flags.DEFINE_string("task", "land_case2", "The task.")
     flags.DEFINE_integer("seed", 0, "The runs' seed.")
     flags.DEFINE_integer("steps", 15_000, "Env steps of each run.", lower_bound=1)
-    flags.DEFINE_string("init_policy", "policies/land_case2.pt", "The policy both runs start from ('' for none).")
+    flags.DEFINE_string("init_policy", "policies/land_case2.pt", "The policy every run starts from ('' for none).")
     flags.DEFINE_integer("from_step", 5_000, "The measured rate starts at the first training episode past it.",
                          lower_bound=0)
 
